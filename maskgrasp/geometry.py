@@ -1,0 +1,316 @@
+"""Grasp rectangle geometry in numpy: the one place that defines the grasp convention.
+
+Used by evaluation (maskgrasp.metrics), the data generator and loader, the exported-model
+runtime and the HTTP service, so it must stay free of torch.
+
+The grasp convention
+--------------------
+A grasp is a rotated rectangle stored as a float array ``(x, y, w, h, angle_rad)``:
+
+* ``x`` is the column and ``y`` the row of the rectangle's centre, in pixels of the image the
+  grasp refers to; the origin is the top-left corner and the y axis points down.
+* ``w`` is the *opening*: the distance between the two fingers, measured along the gripper's
+  closing axis. ``h`` is the *jaw size*: the extent of each finger, perpendicular to it.
+  Both are in pixels.
+* ``angle_rad`` is the direction of the closing (``w``) axis, measured from the image's +x axis
+  and positive **counter-clockwise as the image is displayed** (from +x towards the top of the
+  picture, i.e. towards -y). A parallel gripper is symmetric under a half turn, so angles are
+  wrapped to ``[-pi/2, pi/2)`` and compared modulo pi. In image coordinates the closing axis is
+  the unit vector ``(cos a, -sin a)`` and the jaw axis ``(sin a, cos a)``.
+
+Grasp-Anything labels are ``(quality, x, y, w, h, theta_deg)`` with the same x, y, w, h and
+``theta_deg = -degrees(angle_rad)``: the label angle turns the other way (clockwise as displayed,
+the mathematical sense once y points down), which is why the published loaders flip its sign
+when they build the rectangle. :func:`from_grasp_anything` and :func:`to_grasp_anything` convert.
+
+Run ``python -m maskgrasp.geometry`` for a quick self-check of the conversions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+HALF_PI = math.pi / 2
+
+
+def wrap_angle(angle_rad: ArrayLike) -> FloatArray:
+    """Wrap angles to [-pi/2, pi/2): a grasp and its half-turn are the same grasp."""
+    angle = np.asarray(angle_rad, dtype=np.float64)
+    return np.mod(angle + HALF_PI, math.pi) - HALF_PI
+
+
+def angle_difference(a_rad: ArrayLike, b_rad: ArrayLike) -> FloatArray:
+    """Absolute difference of grasp angles modulo pi, in [0, pi/2]."""
+    difference = np.abs(wrap_angle(np.asarray(a_rad, dtype=np.float64) - np.asarray(b_rad)))
+    return np.asarray(difference, dtype=np.float64)
+
+
+def as_grasps(grasps: ArrayLike) -> FloatArray:
+    """View any (5,) or (N, 5) array-like as an (N, 5) float64 array of grasps."""
+    array = np.asarray(grasps, dtype=np.float64)
+    if array.ndim == 1:
+        array = array[None, :]
+    if array.ndim != 2 or array.shape[1] != 5:
+        raise ValueError(f"grasps must have shape (5,) or (N, 5), got {array.shape}")
+    return array
+
+
+def from_grasp_anything(labels: ArrayLike) -> FloatArray:
+    """Grasp-Anything labels (N, 6) with quality or (N, 5) without → our grasps (N, 5)."""
+    array = np.asarray(labels, dtype=np.float64)
+    if array.ndim == 1:
+        array = array[None, :]
+    if array.ndim != 2 or array.shape[1] not in (5, 6):
+        raise ValueError(f"Grasp-Anything labels must be (N, 5) or (N, 6), got {array.shape}")
+    if array.shape[1] == 6:
+        array = array[:, 1:]
+    grasps = array.copy()
+    grasps[:, 4] = wrap_angle(-np.deg2rad(array[:, 4]))
+    return grasps
+
+
+def to_grasp_anything(grasps: ArrayLike, quality: ArrayLike | None = None) -> FloatArray:
+    """Our grasps (N, 5) → Grasp-Anything labels: (N, 5), or (N, 6) when quality is given."""
+    array = as_grasps(grasps).copy()
+    array[:, 4] = -np.rad2deg(array[:, 4])
+    if quality is None:
+        return array
+    quality_column = np.broadcast_to(np.asarray(quality, dtype=np.float64), (len(array),))
+    return np.concatenate([quality_column[:, None], array], axis=1)
+
+
+def corners(grasps: ArrayLike) -> FloatArray:
+    """Rectangle corners (N, 4, 2) as (x, y), in order around the rectangle.
+
+    Corner 0→1 runs along the closing axis on one jaw, 1→2 along that finger, 2→3 back along the
+    closing axis on the other side; the two jaws are the edges 1→2 and 3→0.
+    """
+    array = as_grasps(grasps)
+    x, y, w, h, angle = array.T
+    closing = np.stack([np.cos(angle), -np.sin(angle)], axis=1)  # (N, 2)
+    jaw = np.stack([np.sin(angle), np.cos(angle)], axis=1)  # (N, 2)
+    centre = np.stack([x, y], axis=1)
+    half_w = (w / 2)[:, None] * closing
+    half_h = (h / 2)[:, None] * jaw
+    return np.stack(
+        [
+            centre - half_w - half_h,
+            centre + half_w - half_h,
+            centre + half_w + half_h,
+            centre - half_w + half_h,
+        ],
+        axis=1,
+    )
+
+
+def _polygon_area(points: list[tuple[float, float]]) -> float:
+    area = 0.0
+    for index in range(len(points)):
+        x0, y0 = points[index]
+        x1, y1 = points[(index + 1) % len(points)]
+        area += x0 * y1 - x1 * y0
+    return abs(area) / 2
+
+
+def _clip_convex(
+    subject: list[tuple[float, float]], clip: list[tuple[float, float]]
+) -> list[tuple[float, float]]:
+    """Sutherland–Hodgman: the part of convex polygon `subject` inside convex polygon `clip`."""
+    # The clip polygon's winding decides which side of each edge is "inside".
+    orientation = 1.0 if _signed_area(clip) >= 0 else -1.0
+    output = subject
+    for index in range(len(clip)):
+        if not output:
+            break
+        ax, ay = clip[index]
+        bx, by = clip[(index + 1) % len(clip)]
+        edge_x, edge_y = bx - ax, by - ay
+
+        def side(point: tuple[float, float]) -> float:
+            return orientation * (edge_x * (point[1] - ay) - edge_y * (point[0] - ax))
+
+        polygon = output
+        output = []
+        for point_index in range(len(polygon)):
+            current = polygon[point_index]
+            previous = polygon[point_index - 1]
+            current_side, previous_side = side(current), side(previous)
+            if current_side >= 0:
+                if previous_side < 0:
+                    output.append(_intersect(previous, current, previous_side, current_side))
+                output.append(current)
+            elif previous_side >= 0:
+                output.append(_intersect(previous, current, previous_side, current_side))
+    return output
+
+
+def _signed_area(points: list[tuple[float, float]]) -> float:
+    area = 0.0
+    for index in range(len(points)):
+        x0, y0 = points[index]
+        x1, y1 = points[(index + 1) % len(points)]
+        area += x0 * y1 - x1 * y0
+    return area / 2
+
+
+def _intersect(
+    start: tuple[float, float], end: tuple[float, float], start_side: float, end_side: float
+) -> tuple[float, float]:
+    fraction = start_side / (start_side - end_side)
+    return (start[0] + fraction * (end[0] - start[0]), start[1] + fraction * (end[1] - start[1]))
+
+
+def rotated_iou(grasp: ArrayLike, others: ArrayLike) -> FloatArray:
+    """IoU of one rotated rectangle (5,) with each of `others` (N, 5) → (N,).
+
+    Exact polygon clipping; pairs whose bounding circles do not touch are skipped cheaply,
+    which is what keeps scoring thousands of samples a second affordable.
+    """
+    reference = as_grasps(grasp)[0]
+    candidates = as_grasps(others)
+    result = np.zeros(len(candidates), dtype=np.float64)
+    if len(candidates) == 0:
+        return result
+    reference_radius = math.hypot(reference[2], reference[3]) / 2
+    radii = np.hypot(candidates[:, 2], candidates[:, 3]) / 2
+    distances = np.hypot(candidates[:, 0] - reference[0], candidates[:, 1] - reference[1])
+    touching = np.nonzero(distances < reference_radius + radii)[0]
+    if len(touching) == 0:
+        return result
+    reference_polygon = [(float(px), float(py)) for px, py in corners(reference)[0]]
+    reference_area = float(reference[2] * reference[3])
+    candidate_corners = corners(candidates[touching])
+    for slot, index in enumerate(touching):
+        polygon = [(float(px), float(py)) for px, py in candidate_corners[slot]]
+        clipped = _clip_convex(polygon, reference_polygon)
+        if len(clipped) < 3:
+            continue
+        intersection = _polygon_area(clipped)
+        union = reference_area + float(candidates[index, 2] * candidates[index, 3]) - intersection
+        result[index] = intersection / union if union > 0 else 0.0
+    return result
+
+
+def rotated_iou_matrix(first: ArrayLike, second: ArrayLike) -> FloatArray:
+    """Pairwise IoU (N, M) between two sets of grasps."""
+    left, right = as_grasps(first), as_grasps(second)
+    return np.stack([rotated_iou(row, right) for row in left]) if len(left) else np.zeros((0, len(right)))
+
+
+def rotated_nms(
+    grasps: ArrayLike,
+    scores: ArrayLike,
+    iou_threshold: float = 0.3,
+    angle_threshold_deg: float | None = None,
+    max_keep: int | None = None,
+) -> NDArray[np.int64]:
+    """Greedy non-maximum suppression of rotated rectangles; returns kept indices, best first.
+
+    A lower-scored grasp is suppressed when its IoU with a kept one exceeds `iou_threshold`
+    (and, when `angle_threshold_deg` is given, only if their angles are also that close).
+    """
+    array = as_grasps(grasps) if np.size(grasps) else np.zeros((0, 5))
+    score_array = np.asarray(scores, dtype=np.float64).reshape(-1)
+    order = np.argsort(-score_array, kind="stable")
+    suppressed = np.zeros(len(array), dtype=bool)
+    kept: list[int] = []
+    for index in order:
+        if suppressed[index]:
+            continue
+        kept.append(int(index))
+        if max_keep is not None and len(kept) >= max_keep:
+            break
+        rest = np.nonzero(~suppressed)[0]
+        overlaps = rotated_iou(array[index], array[rest])
+        close = overlaps > iou_threshold
+        if angle_threshold_deg is not None:
+            close &= np.rad2deg(angle_difference(array[rest, 4], array[index, 4])) <= angle_threshold_deg
+        suppressed[rest[close]] = True
+    return np.asarray(kept, dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class Letterbox:
+    """An aspect-preserving resize of a `width`×`height` image into a `size`×`size` square.
+
+    The image is scaled by `scale` and pasted at (`pad_x`, `pad_y`); the rest is padding.
+    Uniform scaling keeps rectangles rectangular and angles unchanged, which a plain
+    non-uniform resize would not.
+    """
+
+    width: int
+    height: int
+    size: int
+    scale: float
+    pad_x: float
+    pad_y: float
+
+    @classmethod
+    def fit(cls, width: int, height: int, size: int) -> Letterbox:
+        if width <= 0 or height <= 0 or size <= 0:
+            raise ValueError(f"letterbox needs positive sizes, got {width}x{height} -> {size}")
+        scale = size / max(width, height)
+        scaled_width, scaled_height = round(width * scale), round(height * scale)
+        return cls(
+            width=width,
+            height=height,
+            size=size,
+            scale=scale,
+            pad_x=(size - scaled_width) // 2,
+            pad_y=(size - scaled_height) // 2,
+        )
+
+    @property
+    def scaled_size(self) -> tuple[int, int]:
+        """(width, height) of the image once scaled, before padding."""
+        return round(self.width * self.scale), round(self.height * self.scale)
+
+    def to_model(self, grasps: ArrayLike) -> FloatArray:
+        """Grasps in original-image pixels → model-input pixels."""
+        array = as_grasps(grasps).copy() if np.size(grasps) else np.zeros((0, 5))
+        array[:, 0] = array[:, 0] * self.scale + self.pad_x
+        array[:, 1] = array[:, 1] * self.scale + self.pad_y
+        array[:, 2:4] *= self.scale
+        return array
+
+    def to_original(self, grasps: ArrayLike) -> FloatArray:
+        """Grasps in model-input pixels → original-image pixels."""
+        array = as_grasps(grasps).copy() if np.size(grasps) else np.zeros((0, 5))
+        array[:, 0] = (array[:, 0] - self.pad_x) / self.scale
+        array[:, 1] = (array[:, 1] - self.pad_y) / self.scale
+        array[:, 2:4] /= self.scale
+        return array
+
+
+def within_gripper_limits(
+    openings: ArrayLike, jaws: ArrayLike, max_opening: float | None, min_jaw: float | None
+) -> NDArray[np.bool_]:
+    """Which grasps a gripper can execute: opening ≤ `max_opening` and jaw ≥ `min_jaw`."""
+    opening_array = np.asarray(openings, dtype=np.float64)
+    keep = np.ones(opening_array.shape, dtype=bool)
+    if max_opening is not None:
+        keep &= opening_array <= max_opening
+    if min_jaw is not None:
+        keep &= np.asarray(jaws, dtype=np.float64) >= min_jaw
+    return keep
+
+
+def centres_inside(grasps: ArrayLike, width: int, height: int) -> NDArray[np.bool_]:
+    """Which grasp centres fall inside a `width`×`height` image (drops letterbox-padding grasps)."""
+    array = as_grasps(grasps) if np.size(grasps) else np.zeros((0, 5))
+    return (array[:, 0] >= 0) & (array[:, 0] < width) & (array[:, 1] >= 0) & (array[:, 1] < height)
+
+
+if __name__ == "__main__":
+    example = np.array([[1.0, 100.0, 50.0, 40.0, 10.0, 30.0]])
+    ours = from_grasp_anything(example)
+    print("Grasp-Anything", example[0], "-> ours", ours[0])
+    print("back", to_grasp_anything(ours, quality=1.0)[0])
+    print("corners", corners(ours)[0])
+    print("self IoU", rotated_iou(ours[0], ours)[0])

@@ -1,0 +1,121 @@
+"""The success metric of the grasp-detection literature, and the statistics around it.
+
+A predicted grasp succeeds when, for at least one ground-truth grasp of the target, the angle
+difference taken modulo 180° is at most 30° and the IoU of the two rectangles is strictly greater
+than 0.25 (GR-ConvNet / GG-CNN evaluation). Grasps here are in the Grasp-Anything label convention
+(x, y, w, h, θ°) without the quality column; see maskgrasp.geometry for what that means.
+
+Numpy only (no torch): evaluation and the benchmarks share it. Run
+``python -m maskgrasp.metrics`` for a timing of the metric on random grasps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from maskgrasp.geometry import rotated_iou
+
+__all__ = [
+    "bootstrap_interval",
+    "grasp_iou",
+    "grasp_success",
+    "harmonic_mean",
+    "top_k_success",
+]
+
+
+def _labels(array_like: ArrayLike) -> NDArray[np.float64]:
+    array = np.asarray(array_like, dtype=np.float64)
+    if array.ndim == 1:
+        array = array[None, :]
+    if array.size == 0:
+        return np.zeros((0, 5))
+    if array.ndim != 2 or array.shape[1] != 5:
+        raise ValueError(f"grasps must be (5,) or (N, 5) as (x, y, w, h, θ°), got {array.shape}")
+    return array
+
+
+def _as_ours(labels: NDArray[np.float64]) -> NDArray[np.float64]:
+    # IoU does not care which way the angle turns as long as both sides agree,
+    # but we keep the documented convention so the corners are the real ones.
+    ours = labels.copy()
+    ours[:, 4] = np.deg2rad(-labels[:, 4])
+    return ours
+
+
+def grasp_iou(pred: ArrayLike, gts: ArrayLike) -> NDArray[np.float64]:
+    """IoU (N,) of one predicted grasp (5,) with ground-truth grasps (N, 5), label convention."""
+    pred_labels, gt_labels = _labels(pred), _labels(gts)
+    return rotated_iou(_as_ours(pred_labels)[0], _as_ours(gt_labels))
+
+
+def grasp_success(
+    pred: ArrayLike,
+    gts: ArrayLike,
+    iou_threshold: float = 0.25,
+    angle_threshold_deg: float = 30.0,
+) -> bool:
+    """Whether `pred` (5,) matches at least one of `gts` (N, 5): angle ≤ 30° and IoU > 0.25."""
+    pred_labels, gt_labels = _labels(pred), _labels(gts)
+    if len(gt_labels) == 0:
+        return False
+    # Angles in degrees, compared modulo 180°: exact at the 30° boundary for integer labels.
+    difference = np.abs(np.mod(gt_labels[:, 4] - pred_labels[0, 4] + 90.0, 180.0) - 90.0)
+    close = np.nonzero(difference <= angle_threshold_deg)[0]
+    if len(close) == 0:
+        return False
+    overlaps = rotated_iou(_as_ours(pred_labels)[0], _as_ours(gt_labels[close]))
+    return bool(np.any(overlaps > iou_threshold))
+
+
+def top_k_success(
+    preds: ArrayLike,
+    gts: ArrayLike,
+    k: int = 1,
+    iou_threshold: float = 0.25,
+    angle_threshold_deg: float = 30.0,
+) -> bool:
+    """Whether any of the first `k` ranked predictions (K, 5) succeeds."""
+    pred_labels = _labels(preds)
+    return any(
+        grasp_success(row, gts, iou_threshold, angle_threshold_deg) for row in pred_labels[:k]
+    )
+
+
+def harmonic_mean(seen: float, unseen: float) -> float:
+    """H = 2SU / (S + U), the paper's summary of Seen and Unseen success rates."""
+    return 0.0 if seen + unseen <= 0 else 2 * seen * unseen / (seen + unseen)
+
+
+def bootstrap_interval(
+    outcomes: ArrayLike, confidence: float = 0.95, resamples: int = 2000, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of 0/1 `outcomes`."""
+    values = np.asarray(outcomes, dtype=np.float64).reshape(-1)
+    if len(values) == 0:
+        return (float("nan"), float("nan"))
+    rng = np.random.default_rng(seed)
+    # Resampling counts from a binomial is the same bootstrap as resampling the outcomes.
+    means = rng.binomial(len(values), values.mean(), size=resamples) / len(values)
+    tail = (1 - confidence) / 2
+    return float(np.quantile(means, tail)), float(np.quantile(means, 1 - tail))
+
+
+if __name__ == "__main__":
+    import time
+
+    rng = np.random.default_rng(0)
+    samples = 2000
+    gts = np.column_stack(
+        [
+            rng.uniform(0, 416, (samples * 8, 2)),
+            rng.uniform(10, 60, (samples * 8, 2)),
+            rng.uniform(-90, 90, samples * 8),
+        ]
+    ).reshape(samples, 8, 5)
+    preds = gts[:, 0] + rng.normal(0, 5, (samples, 5))
+    start = time.perf_counter()
+    rate = np.mean([grasp_success(p, g) for p, g in zip(preds, gts, strict=True)])
+    elapsed = time.perf_counter() - start
+    print(f"{samples} samples scored in {elapsed:.3f} s ({samples / elapsed:.0f}/s), success {rate:.3f}")

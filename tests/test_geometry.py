@@ -1,0 +1,96 @@
+"""Grasp geometry and the success metric on hand-built cases (numpy only)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from maskgrasp import geometry
+from maskgrasp.metrics import bootstrap_interval, grasp_iou, grasp_success, harmonic_mean, top_k_success
+
+
+def test_grasp_anything_round_trip_and_sign_flip() -> None:
+    labels = np.array([[0.9, 120.0, 80.0, 40.0, 12.0, 30.0], [1.0, 10.0, 20.0, 5.0, 3.0, -60.0]])
+    ours = geometry.from_grasp_anything(labels)
+    assert ours[0, 4] == pytest.approx(-math.radians(30.0))
+    assert ours[1, 4] == pytest.approx(math.radians(60.0))
+    back = geometry.to_grasp_anything(ours, quality=labels[:, 0])
+    np.testing.assert_allclose(back, labels, atol=1e-12)
+
+
+def test_positive_angle_turns_counter_clockwise_as_displayed() -> None:
+    # Closing axis at +90°: pointing to the top of the picture, i.e. towards -y.
+    corner_points = geometry.corners([50.0, 50.0, 20.0, 4.0, math.pi / 4])[0]
+    closing = corner_points[1] - corner_points[0]
+    assert closing[0] > 0 and closing[1] < 0
+
+
+def test_angle_wrap_around() -> None:
+    assert geometry.wrap_angle(math.pi / 2) == pytest.approx(-math.pi / 2)
+    assert geometry.angle_difference(math.radians(89), math.radians(-89)) == pytest.approx(math.radians(2))
+    gt = [[100.0, 100.0, 40.0, 20.0, 89.0]]
+    assert grasp_success([100.0, 100.0, 40.0, 20.0, -89.0], gt)
+    assert grasp_success([100.0, 100.0, 40.0, 20.0, 269.0], gt)
+
+
+def test_thirty_degree_boundary_is_inclusive() -> None:
+    gt = [[100.0, 100.0, 40.0, 10.0, 0.0]]
+    assert grasp_success([100.0, 100.0, 40.0, 10.0, 30.0], gt)
+    assert grasp_success([100.0, 100.0, 40.0, 10.0, -30.0], gt)
+    assert not grasp_success([100.0, 100.0, 40.0, 10.0, 30.5], gt)
+
+
+def test_iou_boundary_is_strict() -> None:
+    # Same 50x20 rectangles shifted by 30 px along the opening: overlap 20x20, IoU = 400/1600.
+    gt = [[100.0, 100.0, 50.0, 20.0, 0.0]]
+    assert grasp_iou([130.0, 100.0, 50.0, 20.0, 0.0], gt)[0] == pytest.approx(0.25, abs=1e-12)
+    assert not grasp_success([130.0, 100.0, 50.0, 20.0, 0.0], gt)
+    assert grasp_success([129.9, 100.0, 50.0, 20.0, 0.0], gt)
+
+
+def test_rotated_iou_of_square_and_its_diagonal_turn() -> None:
+    square = [0.0, 0.0, 10.0, 10.0, 0.0]
+    turned = [0.0, 0.0, 10.0, 10.0, math.pi / 4]
+    assert geometry.rotated_iou(square, [turned])[0] == pytest.approx(math.sqrt(2) / 2, rel=1e-9)
+    assert geometry.rotated_iou(square, [[100.0, 0.0, 10.0, 10.0, 0.0]])[0] == 0.0
+
+
+def test_success_needs_one_matching_gt_and_top_k() -> None:
+    gts = [[10.0, 10.0, 20.0, 10.0, 0.0], [200.0, 200.0, 20.0, 10.0, 45.0]]
+    assert grasp_success([200.0, 200.0, 20.0, 10.0, 50.0], gts)
+    assert not grasp_success([300.0, 300.0, 20.0, 10.0, 50.0], gts)
+    assert not grasp_success([10.0, 10.0, 20.0, 10.0, 0.0], np.zeros((0, 5)))
+    ranked = [[300.0, 300.0, 20.0, 10.0, 0.0], [10.0, 10.0, 20.0, 10.0, 5.0]]
+    assert not top_k_success(ranked, gts, k=1)
+    assert top_k_success(ranked, gts, k=2)
+
+
+def test_rotated_nms_keeps_distinct_grasps() -> None:
+    grasps = [
+        [50.0, 50.0, 30.0, 10.0, 0.0],
+        [51.0, 50.0, 30.0, 10.0, 0.0],
+        [150.0, 50.0, 30.0, 10.0, 0.0],
+        [50.0, 50.0, 30.0, 10.0, math.pi / 2],
+    ]
+    kept = geometry.rotated_nms(grasps, [0.9, 0.95, 0.5, 0.4], iou_threshold=0.3)
+    assert kept.tolist() == [1, 2, 3]
+    assert geometry.rotated_nms(grasps, [0.9, 0.95, 0.5, 0.4], max_keep=1).tolist() == [1]
+
+
+def test_letterbox_round_trip_keeps_angles() -> None:
+    box = geometry.Letterbox.fit(640, 480, 224)
+    assert box.scale == pytest.approx(0.35)
+    assert box.pad_x == 0 and box.pad_y == 28
+    grasps = np.array([[320.0, 240.0, 60.0, 20.0, 0.3], [0.0, 0.0, 10.0, 5.0, -1.2]])
+    model_side = box.to_model(grasps)
+    assert model_side[0, :2].tolist() == pytest.approx([112.0, 112.0])
+    np.testing.assert_allclose(model_side[:, 4], grasps[:, 4])
+    np.testing.assert_allclose(box.to_original(model_side), grasps, atol=1e-9)
+
+
+def test_gripper_limits_and_statistics() -> None:
+    keep = geometry.within_gripper_limits([10.0, 50.0, 30.0], [5.0, 5.0, 1.0], 40.0, 2.0)
+    assert keep.tolist() == [True, False, False]
+    assert harmonic_mean(0.8, 0.4) == pytest.approx(2 * 0.32 / 1.2)
+    low, high = bootstrap_interval([1] * 80 + [0] * 20)
+    assert low < 0.8 < high and high - low < 0.2
