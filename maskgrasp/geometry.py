@@ -130,17 +130,14 @@ def _clip_convex(
             break
         ax, ay = clip[index]
         bx, by = clip[(index + 1) % len(clip)]
-        edge_x, edge_y = bx - ax, by - ay
-
-        def side(point: tuple[float, float]) -> float:
-            return orientation * (edge_x * (point[1] - ay) - edge_y * (point[0] - ax))
-
+        edge_x, edge_y = orientation * (bx - ax), orientation * (by - ay)
         polygon = output
         output = []
         for point_index in range(len(polygon)):
             current = polygon[point_index]
             previous = polygon[point_index - 1]
-            current_side, previous_side = side(current), side(previous)
+            current_side = edge_x * (current[1] - ay) - edge_y * (current[0] - ax)
+            previous_side = edge_x * (previous[1] - ay) - edge_y * (previous[0] - ax)
             if current_side >= 0:
                 if previous_side < 0:
                     output.append(_intersect(previous, current, previous_side, current_side))
@@ -200,7 +197,11 @@ def rotated_iou(grasp: ArrayLike, others: ArrayLike) -> FloatArray:
 def rotated_iou_matrix(first: ArrayLike, second: ArrayLike) -> FloatArray:
     """Pairwise IoU (N, M) between two sets of grasps."""
     left, right = as_grasps(first), as_grasps(second)
-    return np.stack([rotated_iou(row, right) for row in left]) if len(left) else np.zeros((0, len(right)))
+    return (
+        np.stack([rotated_iou(row, right) for row in left])
+        if len(left)
+        else np.zeros((0, len(right)))
+    )
 
 
 def rotated_nms(
@@ -230,7 +231,9 @@ def rotated_nms(
         overlaps = rotated_iou(array[index], array[rest])
         close = overlaps > iou_threshold
         if angle_threshold_deg is not None:
-            close &= np.rad2deg(angle_difference(array[rest, 4], array[index, 4])) <= angle_threshold_deg
+            close &= (
+                np.rad2deg(angle_difference(array[rest, 4], array[index, 4])) <= angle_threshold_deg
+            )
         suppressed[rest[close]] = True
     return np.asarray(kept, dtype=np.int64)
 

@@ -118,4 +118,6 @@ if __name__ == "__main__":
     start = time.perf_counter()
     rate = np.mean([grasp_success(p, g) for p, g in zip(preds, gts, strict=True)])
     elapsed = time.perf_counter() - start
-    print(f"{samples} samples scored in {elapsed:.3f} s ({samples / elapsed:.0f}/s), success {rate:.3f}")
+    print(
+        f"{samples} samples scored in {elapsed:.3f} s ({samples / elapsed:.0f}/s), success {rate:.3f}"
+    )

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from maskgrasp import geometry
-from maskgrasp.metrics import bootstrap_interval, grasp_iou, grasp_success, harmonic_mean, top_k_success
+from maskgrasp.metrics import (
+    bootstrap_interval,
+    grasp_iou,
+    grasp_success,
+    harmonic_mean,
+    top_k_success,
+)
 
 
 def test_grasp_anything_round_trip_and_sign_flip() -> None:
@@ -27,7 +33,9 @@ def test_positive_angle_turns_counter_clockwise_as_displayed() -> None:
 
 def test_angle_wrap_around() -> None:
     assert geometry.wrap_angle(math.pi / 2) == pytest.approx(-math.pi / 2)
-    assert geometry.angle_difference(math.radians(89), math.radians(-89)) == pytest.approx(math.radians(2))
+    assert geometry.angle_difference(math.radians(89), math.radians(-89)) == pytest.approx(
+        math.radians(2)
+    )
     gt = [[100.0, 100.0, 40.0, 20.0, 89.0]]
     assert grasp_success([100.0, 100.0, 40.0, 20.0, -89.0], gt)
     assert grasp_success([100.0, 100.0, 40.0, 20.0, 269.0], gt)
