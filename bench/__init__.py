@@ -1,0 +1,1 @@
+"""Benchmark scripts for the maskgrasp service; `python -m bench.load --help` for the load generator."""

@@ -1,0 +1,530 @@
+"""Load generator for the maskgrasp service, on the async client (httpx).
+
+One command, a server it starts itself and every figure the targets ask for:
+
+    python -m bench.load --spawn --direct-model models/default          # sweep + multi-prompt
+    python -m bench.load --spawn --overload --concurrency 160           # load shedding
+    python -m bench.load --url http://127.0.0.1:8000 --rate 5 --duration 20   # open loop
+
+Modes: a closed-loop concurrency sweep (default 1,2,4,8,16) with cached (one repeated prompt)
+and/or unique prompts; a multi-prompt run (1,2,4,8 prompts per request, concurrency 1) giving
+the cost of each extra prompt; an open-loop fixed-rate run (`--rate R --duration S`); and an
+overload burst (`--overload`). Warm-up requests are never counted. `--direct-model DIR` also
+times the raw ONNX graphs and the text stage, after the server has stopped.
+Writes load.json, load.md and load.png to `--out` (default results/load/).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import io
+import json
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import time
+import uuid
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+from PIL import Image, ImageDraw
+
+from maskgrasp_client import AsyncGraspClient, PreparedRequest, prepare_grasp_request
+
+CACHED_PROMPT = "pick up the red mug by its handle"
+MULTI_PROMPTS = [
+    "pick up the red mug by its handle",
+    "grab the blue box",
+    "give me the green bottle",
+    "hold the yellow banana",
+    "pick up the scissors by the handle",
+    "take the black remote",
+    "lift the white bowl by its rim",
+    "grasp the orange ball",
+]
+COLOURS = ["red", "blue", "green", "yellow", "black", "white", "orange", "purple"]
+OBJECTS = ["mug", "box", "bottle", "banana", "bowl", "remote", "ball", "spoon"]
+STAGES = ("decode", "text", "model", "postprocess", "total")
+
+
+@dataclass
+class Sample:
+    status: int  # 0 = transport failure
+    latency_ms: float
+    timing_ms: dict[str, float] | None
+
+
+def make_test_image(width: int = 640, height: int = 480, seed: int = 0) -> bytes:
+    """A 640×480 JPEG of a few coloured objects on a table, drawn fresh each run."""
+    rng = np.random.default_rng(seed)
+    image = Image.new("RGB", (width, height), (186, 160, 128))
+    draw = ImageDraw.Draw(image)
+    palette = [(200, 30, 30), (30, 60, 200), (30, 160, 60), (230, 200, 40), (20, 20, 20)]
+    for colour in palette:
+        x, y = int(rng.integers(40, width - 140)), int(rng.integers(40, height - 140))
+        w, h = int(rng.integers(50, 120)), int(rng.integers(30, 110))
+        if rng.random() < 0.5:
+            draw.ellipse((x, y, x + w, y + h), fill=colour, outline=(0, 0, 0))
+        else:
+            draw.rectangle((x, y, x + w, y + h), fill=colour, outline=(0, 0, 0))
+    buffer = io.BytesIO()
+    image.save(buffer, format="JPEG", quality=90)
+    return buffer.getvalue()
+
+
+def unique_prompt(index: int, nonce: int) -> str:
+    """A prompt never seen before by the server's text cache (numbered, run-specific)."""
+    colour, thing = COLOURS[index % len(COLOURS)], OBJECTS[(index // len(COLOURS)) % len(OBJECTS)]
+    return f"pick up the {colour} {thing} number {nonce + index}"
+
+
+def percentile(values: list[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values else None
+
+
+def summarise(samples: list[Sample], wall_s: float, **labels: Any) -> dict[str, Any]:
+    """Requests, errors by status, throughput, latency percentiles, server stage medians."""
+    accepted = [s for s in samples if s.status == 200]
+    latencies = [s.latency_ms for s in accepted]
+    stages = {
+        stage: statistics.median(values)
+        for stage in STAGES
+        if (
+            values := [s.timing_ms[stage] for s in accepted if s.timing_ms and stage in s.timing_ms]
+        )
+    }
+    rejected = [s.latency_ms for s in samples if s.status == 503]
+    return {
+        **labels,
+        "requests": len(samples),
+        "ok": len(accepted),
+        "errors_by_status": dict(Counter(str(s.status) for s in samples if s.status != 200)),
+        "throughput_rps": len(accepted) / wall_s if wall_s > 0 else 0.0,
+        "wall_s": wall_s,
+        **{f"p{q}_ms": percentile(latencies, q) for q in (50, 90, 95, 99)},
+        "p95_503_ms": percentile(rejected, 95),
+        "server_median_ms": stages,
+    }
+
+
+async def timed_post(client: AsyncGraspClient, body: PreparedRequest) -> Sample:
+    start = time.perf_counter()
+    try:
+        response = await client.send_prepared(body)
+    except httpx.HTTPError:
+        return Sample(0, (time.perf_counter() - start) * 1000, None)
+    latency = (time.perf_counter() - start) * 1000
+    timing = None
+    if response.status_code == 200:
+        timing = response.json().get("timing_ms")
+    return Sample(response.status_code, latency, timing)
+
+
+async def closed_loop(
+    client: AsyncGraspClient,
+    body_for: Callable[[int], PreparedRequest],
+    concurrency: int,
+    total: int,
+) -> tuple[list[Sample], float]:
+    """`concurrency` workers, each sending its next request as soon as the last one answered."""
+    next_index = iter(range(total))
+    samples: list[Sample] = []
+
+    async def worker() -> None:
+        for index in next_index:
+            samples.append(await timed_post(client, body_for(index)))
+
+    start = time.perf_counter()
+    await asyncio.gather(*(worker() for _ in range(concurrency)))
+    return samples, time.perf_counter() - start
+
+
+async def open_loop(
+    client: AsyncGraspClient,
+    body_for: Callable[[int], PreparedRequest],
+    rate: float,
+    duration: float,
+) -> tuple[list[Sample], float]:
+    """Requests started at a fixed rate whatever the answers do (no coordinated omission)."""
+    tasks: list[asyncio.Task[Sample]] = []
+    start = time.perf_counter()
+    for index in range(int(rate * duration)):
+        delay = start + index / rate - time.perf_counter()
+        if delay > 0:
+            await asyncio.sleep(delay)
+        tasks.append(asyncio.create_task(timed_post(client, body_for(index))))
+    samples = list(await asyncio.gather(*tasks))
+    return samples, time.perf_counter() - start
+
+
+def constant(body: PreparedRequest) -> Callable[[int], PreparedRequest]:
+    return lambda index: body
+
+
+def body_factory(
+    image: bytes, prompts: str, nonce: int, top_k: int
+) -> Callable[[int], PreparedRequest]:
+    if prompts == "cached":
+        cached = prepare_grasp_request(image, CACHED_PROMPT, top_k=top_k)
+        return lambda index: cached
+    return lambda index: prepare_grasp_request(image, unique_prompt(index, nonce), top_k=top_k)
+
+
+async def warm_up(client: AsyncGraspClient, image: bytes, count: int, concurrency: int = 1) -> None:
+    body = prepare_grasp_request(image, CACHED_PROMPT)
+    await closed_loop(client, lambda index: body, concurrency, count)
+
+
+async def run_sweep(
+    client: AsyncGraspClient, image: bytes, args: argparse.Namespace
+) -> list[dict[str, Any]]:
+    kinds = ["cached", "uncached"] if args.prompts == "both" else [args.prompts]
+    nonce = int(uuid.uuid4().int % 10**6) * 1000
+    levels = []
+    for kind in kinds:
+        for concurrency in args.concurrency:
+            await warm_up(client, image, concurrency, concurrency)
+            total = max(args.requests, 4 * concurrency)
+            samples, wall = await closed_loop(
+                client, body_factory(image, kind, nonce, args.top_k), concurrency, total
+            )
+            nonce += total
+            levels.append(
+                summarise(samples, wall, mode="closed", prompts=kind, concurrency=concurrency)
+            )
+            print_level(levels[-1])
+    return levels
+
+
+async def run_multi_prompt(
+    client: AsyncGraspClient, image: bytes, args: argparse.Namespace
+) -> dict[str, Any]:
+    rows = []
+    for count in args.multi_prompt:
+        body = prepare_grasp_request(image, MULTI_PROMPTS[:count], top_k=args.top_k)
+        same_body = constant(body)
+        await closed_loop(client, same_body, 1, 3)  # fills the text cache too
+        samples, wall = await closed_loop(client, same_body, 1, args.requests)
+        rows.append(
+            summarise(samples, wall, mode="multi_prompt", prompts_per_request=count, concurrency=1)
+        )
+        print_level(rows[-1])
+    counts = [row["prompts_per_request"] for row in rows]
+    client_p50 = [row["p50_ms"] for row in rows]
+    model = [row["server_median_ms"].get("model", float("nan")) for row in rows]
+    slope = float(np.polyfit(counts, client_p50, 1)[0]) if len(rows) > 1 else None
+    model_slope = float(np.polyfit(counts, model, 1)[0]) if len(rows) > 1 else None
+    print(f"cost per extra prompt: client {slope:.2f} ms, server model stage {model_slope:.2f} ms")
+    return {"levels": rows, "ms_per_extra_prompt": slope, "model_ms_per_extra_prompt": model_slope}
+
+
+async def run_overload(
+    client: AsyncGraspClient, image: bytes, args: argparse.Namespace
+) -> dict[str, Any]:
+    body = prepare_grasp_request(image, CACHED_PROMPT, top_k=args.top_k)
+    single, single_wall = await closed_loop(client, lambda index: body, 1, args.requests)
+    single_p50 = percentile([s.latency_ms for s in single if s.status == 200], 50)
+    burst_size = max(args.concurrency)
+    samples: list[Sample] = []
+    start = time.perf_counter()
+    for _ in range(args.waves):
+        samples += await asyncio.gather(*(timed_post(client, body) for _ in range(burst_size)))
+    summary = summarise(
+        samples, time.perf_counter() - start, mode="overload", concurrency=burst_size
+    )
+    statuses = {s.status for s in samples}
+    summary.update(
+        single_p50_ms=single_p50,
+        only_200_or_503=statuses <= {200, 503},
+        accepted_p99_over_single_p50=(summary["p99_ms"] / single_p50)
+        if summary["p99_ms"] and single_p50
+        else None,
+    )
+    summary["meets_targets"] = bool(
+        summary["only_200_or_503"]
+        and (summary["p95_503_ms"] is None or summary["p95_503_ms"] <= 250)
+        and (summary["accepted_p99_over_single_p50"] or 0) <= 15
+    )
+    print_level(summary)
+    print(
+        f"overload: statuses {sorted(statuses)}, 503 p95 {fmt(summary['p95_503_ms'])} ms (≤ 250), "
+        f"accepted p99 / single p50 = {fmt(summary['accepted_p99_over_single_p50'])} (≤ 15)"
+    )
+    return summary
+
+
+def direct_model_times(model_dir: Path, repeats: int = 30) -> dict[str, float]:
+    """Median onnxruntime run of image_encoder + grasp_decoder (batch 1) at the service's
+    default thread count, and the text stage cached / uncached through maskgrasp.runtime."""
+    import onnxruntime as ort
+
+    from maskgrasp import runtime
+
+    card = json.loads((model_dir / "card.json").read_text())
+    threads = (
+        runtime.default_intra_op_threads() if hasattr(runtime, "default_intra_op_threads") else 2
+    )
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    encoder = ort.InferenceSession(
+        str(model_dir / "image_encoder.onnx"), options, providers=["CPUExecutionProvider"]
+    )
+    decoder = ort.InferenceSession(
+        str(model_dir / "grasp_decoder.onnx"), options, providers=["CPUExecutionProvider"]
+    )
+    size = (
+        int(card["input_size"])
+        if not isinstance(card["input_size"], list)
+        else int(card["input_size"][0])
+    )
+    image = np.random.default_rng(0).standard_normal((1, 3, size, size)).astype(np.float32)
+    text = runtime.TextStage(model_dir) if hasattr(runtime, "TextStage") else None
+    dim = int(card["text"]["dim"])
+    tokens, mask = np.zeros((1, 8, dim), np.float32), np.ones((1, 8), np.float32)
+
+    def grasp_network() -> None:
+        features = dict(
+            zip(
+                [o.name for o in encoder.get_outputs()],
+                encoder.run(None, {"image": image}),
+                strict=True,
+            )
+        )
+        feeds = {i.name: features[i.name] for i in decoder.get_inputs() if i.name in features}
+        decoder.run(None, {**feeds, "text_tokens": tokens, "text_mask": mask})
+
+    result = {"threads": float(threads), "model_ms": median_ms(grasp_network, repeats)}
+    if text is not None:
+        counter = iter(range(10**9))
+        result["text_uncached_ms"] = median_ms(
+            lambda: text.encode([unique_prompt(next(counter), 7)]), repeats
+        )
+        text.encode([CACHED_PROMPT])
+        result["text_cached_ms"] = median_ms(lambda: text.encode([CACHED_PROMPT]), repeats)
+    return result
+
+
+def median_ms(function: Callable[[], Any], repeats: int) -> float:
+    function()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        times.append((time.perf_counter() - start) * 1000)
+    return statistics.median(times)
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def spawn_server(
+    env_pairs: list[str], timeout_s: float = 60.0
+) -> tuple[subprocess.Popen[bytes], str]:
+    """`python -m service` on a free loopback port with extra MASKGRASP_* settings."""
+    port = free_port()
+    env = {**os.environ, **dict(pair.split("=", 1) for pair in env_pairs)}
+    command = [sys.executable, "-m", "service", "--host", "127.0.0.1", "--port", str(port)]
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise RuntimeError(f"server exited: {process.stderr.read().decode()[-2000:]}")  # type: ignore[union-attr]
+        try:
+            if httpx.get(url + "/readyz", timeout=1.0).status_code == 200:
+                return process, url
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    process.terminate()
+    raise RuntimeError(f"server not ready after {timeout_s} s")
+
+
+def fmt(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
+
+
+def print_level(level: dict[str, Any]) -> None:
+    label = level.get("prompts_per_request", level.get("prompts", ""))
+    print(
+        f"{level['mode']:>12} {label!s:>9} c={level.get('concurrency', level.get('rate'))!s:>4} "
+        f"n={level['requests']:>4} errors={level['errors_by_status']} rps={level['throughput_rps']:.2f} "
+        f"p50={fmt(level['p50_ms'])} p90={fmt(level['p90_ms'])} p95={fmt(level['p95_ms'])} "
+        f"p99={fmt(level['p99_ms'])} server={ {k: round(v, 1) for k, v in level['server_median_ms'].items()} }",
+        flush=True,
+    )
+
+
+def write_markdown(report: dict[str, Any], path: Path) -> None:
+    header = (
+        "| mode | prompts | load | requests | errors | req/s | p50 | p90 | p95 | p99 | "
+        + " | ".join(f"server {stage}" for stage in STAGES)
+        + " |"
+    )
+    lines = [f"# Load results ({report['url']})", "", header, "|" + "---|" * (10 + len(STAGES))]
+    for level in report["levels"]:
+        stages = " | ".join(fmt(level["server_median_ms"].get(stage)) for stage in STAGES)
+        load = level.get("concurrency", level.get("rate"))
+        lines.append(
+            f"| {level['mode']} | {level.get('prompts_per_request', level.get('prompts', ''))} | {load} | "
+            f"{level['requests']} | {level['errors_by_status'] or '-'} | {level['throughput_rps']:.2f} | "
+            f"{fmt(level['p50_ms'])} | {fmt(level['p90_ms'])} | {fmt(level['p95_ms'])} | {fmt(level['p99_ms'])} | {stages} |"
+        )
+    lines += [
+        "",
+        "Latencies in ms (client side, accepted requests); server stages are medians of timing_ms.",
+    ]
+    for key in ("direct_model", "multi_prompt_cost", "overload_summary", "ratios"):
+        if key in report:
+            lines += ["", f"**{key}**: `{json.dumps(report[key])}`"]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def write_plot(levels: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(7, 4.5))
+    for kind in ("cached", "uncached"):
+        rows = [level for level in levels if level["mode"] == "closed" and level["prompts"] == kind]
+        if rows:
+            load = [row["concurrency"] for row in rows]
+            axis.plot(load, [row["p50_ms"] for row in rows], "o-", label=f"p50 ({kind})")
+            axis.plot(load, [row["p99_ms"] for row in rows], "s--", label=f"p99 ({kind})")
+    axis.set_xscale("log", base=2)
+    axis.set_xlabel("concurrent requests")
+    axis.set_ylabel("client latency (ms)")
+    axis.set_title("POST /grasp latency against load")
+    axis.grid(True, alpha=0.3)
+    axis.legend()
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+async def run(args: argparse.Namespace, url: str) -> dict[str, Any]:
+    image = make_test_image()
+    report: dict[str, Any] = {
+        "url": url,
+        "levels": [],
+        "args": {k: str(v) for k, v in vars(args).items()},
+    }
+    connections = max(max(args.concurrency), int(args.rate or 0) * 4, 8)
+    async with AsyncGraspClient(url, max_connections=connections, timeout_s=args.timeout) as client:
+        report["model"] = await client.model_info()
+        await warm_up(client, image, args.warmup)
+        if args.overload:
+            report["overload_summary"] = await run_overload(client, image, args)
+            report["levels"].append(report["overload_summary"])
+        elif args.rate:
+            samples, wall = await open_loop(
+                client,
+                body_factory(
+                    image, "cached" if args.prompts == "both" else args.prompts, 10**7, args.top_k
+                ),
+                args.rate,
+                args.duration,
+            )
+            report["levels"].append(
+                summarise(samples, wall, mode="open", prompts=args.prompts, rate=args.rate)
+            )
+            print_level(report["levels"][-1])
+        else:
+            report["levels"] += await run_sweep(client, image, args)
+            if args.multi_prompt:
+                multi = await run_multi_prompt(client, image, args)
+                report["levels"] += multi["levels"]
+                report["multi_prompt_cost"] = {k: v for k, v in multi.items() if k != "levels"}
+    return report
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    def int_list(text: str) -> list[int]:
+        return [int(part) for part in text.split(",") if part]
+
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--url", help="a running server; or use --spawn")
+    parser.add_argument(
+        "--spawn", action="store_true", help="start python -m service on a free port"
+    )
+    parser.add_argument(
+        "--env", action="append", default=[], metavar="KEY=VALUE", help="for --spawn"
+    )
+    parser.add_argument("--concurrency", type=int_list, default=[1, 2, 4, 8, 16])
+    parser.add_argument(
+        "--requests", type=int, default=30, help="requests per level (≥ 4×concurrency)"
+    )
+    parser.add_argument("--warmup", type=int, default=5)
+    parser.add_argument("--prompts", choices=["cached", "uncached", "both"], default="both")
+    parser.add_argument("--multi-prompt", type=int_list, default=[1, 2, 4, 8], help="'' to skip")
+    parser.add_argument("--rate", type=float, help="open loop: requests per second")
+    parser.add_argument("--duration", type=float, default=20.0, help="open loop: seconds")
+    parser.add_argument(
+        "--overload", action="store_true", help="burst of max(--concurrency) requests"
+    )
+    parser.add_argument("--waves", type=int, default=2, help="overload bursts")
+    parser.add_argument("--top-k", type=int, default=5)
+    parser.add_argument("--timeout", type=float, default=60.0)
+    parser.add_argument(
+        "--direct-model", type=Path, help="also time the raw ONNX graphs + text stage"
+    )
+    parser.add_argument("--out", type=Path, default=Path("results/load"))
+    args = parser.parse_args(argv)
+    if not args.url and not args.spawn:
+        parser.error("give --url or --spawn")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    process, url = spawn_server(args.env) if args.spawn else (None, args.url)
+    try:
+        report = asyncio.run(run(args, url))
+    finally:
+        if process is not None:
+            process.terminate()
+            process.wait(timeout=30)
+    if args.direct_model:
+        report["direct_model"] = direct_model_times(args.direct_model)
+        print(f"direct model: {report['direct_model']}")
+        single = next(
+            (
+                lv
+                for lv in report["levels"]
+                if lv.get("concurrency") == 1 and lv.get("prompts") == "cached"
+            ),
+            None,
+        )
+        if single and single["p50_ms"]:
+            ratio = single["p50_ms"] / report["direct_model"]["model_ms"]
+            report["ratios"] = {"client_p50_over_model": ratio}
+            print(f"client p50 (cached, c=1) / model time = {ratio:.2f} (target ≤ 1.5)")
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "load.json").write_text(json.dumps(report, indent=2))
+    write_markdown(report, args.out / "load.md")
+    if any(level["mode"] == "closed" for level in report["levels"]):
+        write_plot(report["levels"], args.out / "load.png")
+    print(
+        f"wrote {args.out}/load.json, load.md"
+        + (", load.png" if (args.out / "load.png").exists() else "")
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
