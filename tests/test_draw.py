@@ -1,0 +1,142 @@
+"""Tests of service.draw: where the rectangles, jaws, ranks and the attention heat land.
+
+Checks pixels of real rendered images (and their PNG round trip). Run with
+``pytest tests/test_draw.py``.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+
+import numpy as np
+from PIL import Image
+
+from maskgrasp.geometry import Letterbox, corners
+from service.draw import (
+    BEST_JAW,
+    BEST_OPENING,
+    HEAT_ANCHORS,
+    OTHER_JAW,
+    OTHER_OPENING,
+    attention_on_image,
+    draw_grasps,
+    heat_colours,
+    overlay_attention,
+    to_png,
+)
+
+GREY = (128, 128, 128)
+
+
+def _colours_near(image: Image.Image, point: np.ndarray) -> set[tuple[int, int, int]]:
+    """Colours within one pixel of `point`: a thin slanted line may miss its exact pixel."""
+    pixels = np.asarray(image)
+    column, row = int(round(point[0])), int(round(point[1]))
+    patch = pixels[row - 1 : row + 2, column - 1 : column + 2].reshape(-1, 3)  # (9, 3)
+    return {(int(r), int(g), int(b)) for r, g, b in patch}
+
+
+def test_jaws_and_opening_edges_have_distinct_colours_and_best_is_highlighted() -> None:
+    image = Image.new("RGB", (320, 240), GREY)
+    grasps = np.array(
+        [[100.0, 120.0, 80.0, 30.0, math.radians(20)], [240.0, 100.0, 60.0, 24.0, -0.8]]
+    )
+    drawn = draw_grasps(image, grasps)
+    assert drawn.size == image.size and image.getpixel((100, 120)) == GREY  # input untouched
+    for rank, (jaw_colour, opening_colour) in enumerate(
+        [(BEST_JAW, BEST_OPENING), (OTHER_JAW, OTHER_OPENING)]
+    ):
+        box = corners(grasps[rank])[0]
+        # Midpoints of the jaw edges 1→2 and 3→0, and of the opening edges 0→1 and 2→3.
+        assert jaw_colour in _colours_near(drawn, (box[1] + box[2]) / 2)
+        assert jaw_colour in _colours_near(drawn, (box[3] + box[0]) / 2)
+        assert opening_colour in _colours_near(drawn, (box[0] + box[1]) / 2)
+        assert opening_colour in _colours_near(drawn, (box[2] + box[3]) / 2)
+    assert len({BEST_JAW, BEST_OPENING, OTHER_JAW, OTHER_OPENING}) == 4
+
+
+def test_rank_labels_are_drawn_at_centres() -> None:
+    image = Image.new("RGB", (200, 200), GREY)
+    drawn = np.asarray(draw_grasps(image, [[60.0, 60.0, 70.0, 40.0, 0.0]]))
+    patch = drawn[52:68, 52:68]  # (16, 16, 3) around the centre
+    # A black label box with white text where the inside was grey.
+    assert (patch.sum(axis=-1) == 0).sum() > 20 and (patch.min(axis=-1) > 200).sum() > 3
+
+
+def test_best_rank_stays_on_top_where_rectangles_overlap() -> None:
+    image = Image.new("RGB", (200, 200), GREY)
+    same_place = [[100.0, 100.0, 80.0, 30.0, 0.0]] * 2
+    drawn = draw_grasps(image, same_place)
+    box = corners(same_place[0])[0]
+    near_jaw = _colours_near(drawn, (box[1] + box[2]) / 2)
+    assert BEST_JAW in near_jaw and OTHER_JAW not in near_jaw
+
+
+def test_empty_and_limited_grasp_lists() -> None:
+    image = Image.new("RGB", (64, 48), GREY)
+    assert np.array_equal(np.asarray(draw_grasps(image, np.zeros((0, 5)))), np.asarray(image))
+    grasps = [[20.0, 20.0, 20.0, 8.0, 0.0], [44.0, 30.0, 16.0, 8.0, 0.0]]
+    only_best = np.asarray(draw_grasps(image, grasps, max_drawn=1))
+    assert (only_best[26:34, 36:52] == GREY).all()
+
+
+def test_heat_colours_are_dark_to_bright_and_clipped() -> None:
+    colours = heat_colours(np.linspace(0, 1, 50)).astype(np.int64)
+    brightness = colours.sum(axis=-1)
+    assert np.all(np.diff(brightness) >= 0)
+    assert colours[0].tolist() == HEAT_ANCHORS[0].tolist()
+    assert colours[-1].tolist() == HEAT_ANCHORS[-1].tolist()
+    assert heat_colours([-3.0, np.nan, 7.0]).tolist() == heat_colours([0.0, 0.0, 1.0]).tolist()
+
+
+def test_attention_is_mapped_through_the_letterbox() -> None:
+    # 400x200 image in a 224 square: scaled to 224x112, padded 56 rows top and bottom. An
+    # attention grid hot only in its right half of the content rows must land on the image's
+    # right half, over its full height, with nothing taken from the padding.
+    letterbox = Letterbox.fit(400, 200, 224)
+    assert (letterbox.pad_x, letterbox.pad_y) == (0, 56)
+    grid = np.zeros((28, 28), dtype=np.float32)  # (Hf, Wf), 8 model pixels per cell
+    grid[7:21, 14:] = 1.0  # content rows are 56..168 → cells 7..21
+    mapped = attention_on_image(grid, letterbox)
+    assert mapped.shape == (200, 400)
+    assert mapped[20:180, 230:].min() > 0.99
+    assert mapped[20:180, :170].max() < 0.01
+
+
+def test_overlay_brightens_where_attention_is_high() -> None:
+    image = Image.new("RGB", (160, 120), GREY)
+    letterbox = Letterbox.fit(160, 120, 224)
+    rows, columns = np.mgrid[0:14, 0:14]  # (Hf, Wf) each
+    grid = np.exp(-((columns - 4.0) ** 2 + (rows - 7.0) ** 2) / 2.0)
+    overlaid = np.asarray(overlay_attention(image, grid, letterbox)).astype(np.int64)
+    hot_column = round((4.5 * 16 - letterbox.pad_x) / letterbox.scale)
+    hot_row = round((7.5 * 16 - letterbox.pad_y) / letterbox.scale)
+    hot = overlaid[hot_row, hot_column].sum()
+    cold = overlaid[hot_row, 150].sum()
+    assert hot > 3 * 128 + 100 and cold < 3 * 128
+
+
+def test_overlay_rejects_mismatched_letterbox_and_bad_shapes() -> None:
+    image = Image.new("RGB", (100, 80), GREY)
+    try:
+        overlay_attention(image, np.ones((7, 7)), Letterbox.fit(80, 100, 224))
+    except ValueError as error:
+        assert "letterbox" in str(error)
+    else:
+        raise AssertionError("a letterbox for another size was accepted")
+    try:
+        attention_on_image(np.ones((2, 7, 7)), Letterbox.fit(100, 80, 224))
+    except ValueError as error:
+        assert "attention" in str(error)
+    else:
+        raise AssertionError("a batch of attention maps was accepted")
+
+
+def test_png_round_trip_with_caption() -> None:
+    image = Image.new("RGB", (120, 90), GREY)
+    drawn = draw_grasps(image, [[60.0, 45.0, 40.0, 12.0, 0.3]], caption="grab the red cup")
+    decoded = Image.open(io.BytesIO(to_png(drawn)))
+    assert decoded.format == "PNG" and decoded.size == (120, 90)
+    assert np.array_equal(np.asarray(decoded.convert("RGB")), np.asarray(drawn))
+    assert (np.asarray(drawn)[2:10, 2:40].sum(axis=-1) == 0).any()  # caption bar
