@@ -1,0 +1,179 @@
+"""card.json of an exported model folder: what it is, how to feed it, and how it was checked.
+
+Fields follow docs/interfaces.md ("card.json"). Parameter counts are split by graph: a module
+belongs to the image encoder when it runs inside ``encode_image``, to the grasp decoder when it
+runs only inside ``decode``; this works for every model of the registry, baselines included.
+``sha256`` of every file lets the runtime refuse a truncated or swapped file.
+
+Used by export.pipeline; ``python -m export --help`` runs the whole export.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import platform
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import onnx
+import onnxruntime
+import torch
+from torch import nn
+
+if TYPE_CHECKING:
+    from export.pipeline import ExportOptions
+
+CARD_FORMAT = 1
+DEFAULT_CALIBRATION = {
+    "score_temperature": 1.0,
+    "presence_temperature": 1.0,
+    "presence_threshold": 0.5,
+}
+DATA_NOTE = "Trained on procedurally generated scenes only; not validated on real images."
+
+
+def sha256_of(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def file_table(folder: Path) -> dict[str, dict[str, Any]]:
+    """{relative path: {sha256, bytes}} for every file except card.json itself."""
+    table = {}
+    for path in sorted(folder.rglob("*")):
+        if path.is_file() and path.name != "card.json":
+            relative = path.relative_to(folder).as_posix()
+            table[relative] = {"sha256": sha256_of(path), "bytes": path.stat().st_size}
+    return table
+
+
+def _count(parameters: list[nn.Parameter]) -> dict[str, int]:
+    trainable = sum(p.numel() for p in parameters if p.requires_grad)
+    total = sum(p.numel() for p in parameters)
+    return {"trainable": trainable, "frozen": total - trainable, "total": total}
+
+
+def _modules_run_by(model: nn.Module, run: Any) -> set[int]:
+    """ids of the modules whose forward is entered while `run()` executes."""
+    entered: set[int] = set()
+    handles = [
+        module.register_forward_pre_hook(lambda module, args: entered.add(id(module)))
+        for module in model.modules()
+    ]
+    try:
+        with torch.inference_mode():
+            run()
+    finally:
+        for handle in handles:
+            handle.remove()
+    return entered
+
+
+def parameter_counts(
+    model: nn.Module, transformer: nn.Module, input_size: int, text_dim: int
+) -> dict[str, dict[str, int]]:
+    image = torch.zeros(1, 3, input_size, input_size)
+    tokens, mask = torch.zeros(1, 4, text_dim), torch.ones(1, 4)
+    features: dict[str, torch.Tensor] = {}
+
+    def run_encoder() -> None:
+        features.update(model.encode_image(image))
+
+    in_encoder = _modules_run_by(model, run_encoder)
+    in_decoder = _modules_run_by(model, lambda: model.decode(features, tokens, mask))
+    encoder_parameters: list[nn.Parameter] = []
+    decoder_parameters: list[nn.Parameter] = []
+    unused_parameters: list[nn.Parameter] = []
+    for module in model.modules():
+        own = list(module.parameters(recurse=False))
+        if id(module) in in_encoder and module is not model:
+            encoder_parameters += own
+        elif id(module) in in_decoder and module is not model:
+            decoder_parameters += own
+        else:
+            unused_parameters += own
+    grasp_network = _count(list(model.parameters()))
+    # The text encoder is frozen by design: it is never trained with the grasp network.
+    text_total = sum(p.numel() for p in transformer.parameters())
+    return {
+        "image_encoder": _count(encoder_parameters),
+        "grasp_decoder": _count(decoder_parameters),
+        "unused_by_graphs": _count(unused_parameters),
+        "grasp_network": grasp_network,
+        "text_encoder": {"trainable": 0, "frozen": text_total, "total": text_total},
+    }
+
+
+def _graph_opset(path: Path) -> int:
+    model = onnx.load(str(path), load_external_data=False)
+    return max(entry.version for entry in model.opset_import if entry.domain in ("", "ai.onnx"))
+
+
+def build_card(
+    *,
+    model: nn.Module,
+    transformer: nn.Module,
+    folder: Path,
+    options: ExportOptions,
+    input_size: int,
+    feature_names: list[str],
+    output_names: list[str],
+    text_input_names: list[str],
+    text_dim: int,
+    text_encoder_name: str,
+    parity_report: dict[str, Any],
+    preprocess: dict[str, Any],
+) -> dict[str, Any]:
+    config = getattr(model, "config", None)
+    config_dict = config.to_dict() if hasattr(config, "to_dict") else {}
+    calibration = {**DEFAULT_CALIBRATION, **(options.calibration or {})}
+    text_report = parity_report["text_encoder"]
+    shipped_text = "int8" if options.quantize_text == "int8" else "fp32"
+    return {
+        "card_format": CARD_FORMAT,
+        "name": options.name,
+        "version": options.version,
+        "interim": options.interim,
+        "architecture": options.architecture,
+        "model_config": config_dict,
+        "input_size": input_size,
+        "preprocess": preprocess,
+        "text": {
+            "encoder": text_encoder_name,
+            "dim": text_dim,
+            "max_tokens": options.max_tokens,
+            "inputs": text_input_names,
+            "output": "token_embeddings",
+            "precision": shipped_text,
+            "int8_deviation": text_report.get("int8"),
+            "tokenizer": "tokenizer/tokenizer.json",
+        },
+        "outputs": {
+            "image_encoder": feature_names,
+            "grasp_decoder": output_names,
+            "rects": "[B,M,5] (x, y, w, h, angle_rad) in model-input pixels, maskgrasp/geometry.py",
+            "scores": "[B,M] logits; probability = sigmoid(logit / score_temperature)",
+            "presence": "[B] logit; probability = sigmoid(logit / presence_temperature)",
+        },
+        "graphs": {
+            "image_encoder": "image_encoder.onnx",
+            "grasp_decoder": "grasp_decoder.onnx",
+            "text_encoder": "text_encoder.onnx",
+        },
+        "params": parameter_counts(model, transformer, input_size, text_dim),
+        "metrics": options.metrics,
+        "calibration": calibration,
+        "parity": parity_report,
+        "opset": _graph_opset(folder / "grasp_decoder.onnx"),
+        "versions": {
+            "torch": torch.__version__,
+            "onnx": onnx.__version__,
+            "onnxruntime": onnxruntime.__version__,
+            "python": platform.python_version(),
+        },
+        "training": {**options.provenance, "data": DATA_NOTE},
+        "files": file_table(folder),
+    }

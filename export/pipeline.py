@@ -1,0 +1,189 @@
+"""Write a complete exported model folder: graphs, tokenizer, parity checks and card.json.
+
+``export_model_folder(model, text_encoder_dir, out_dir, options)`` works for any model with the
+registry interface (docs/interfaces.md). It exports into a staging folder, checks onnxruntime
+against PyTorch on inputs other than the export example (export.parity), and only then writes
+card.json and moves the files into `out_dir`; a failed check leaves no card behind.
+
+Run ``python -m export --checkpoint FILE --out models/NAME/`` (see export/__main__.py).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from export import card as card_module
+from export import graphs, parity
+
+IMAGENET_MEAN = [0.485, 0.456, 0.406]
+IMAGENET_STD = [0.229, 0.224, 0.225]
+TOKENIZER_FILES = [
+    "tokenizer.json",
+    "tokenizer_config.json",
+    "vocab.txt",
+    "special_tokens_map.json",
+]
+
+
+@dataclass
+class ExportOptions:
+    name: str = "default"
+    version: str = "0.1.0"
+    architecture: str = "maskgrasp"
+    interim: bool = False
+    quantize_text: str | None = None  # None (ship fp32) or "int8"
+    max_tokens: int = 32
+    metrics: dict[str, Any] | None = None
+    calibration: dict[str, Any] | None = None
+    provenance: dict[str, Any] = field(default_factory=dict)
+    pad_value: int = 114
+    seed: int = 0
+
+
+def load_text_transformer(text_encoder_dir: Path) -> tuple[nn.Module, bool, int]:
+    """The frozen Hugging Face encoder, whether it takes token_type_ids, and its width D."""
+    from transformers import AutoModel
+
+    transformer = AutoModel.from_pretrained(str(text_encoder_dir)).eval()
+    uses_token_types = getattr(transformer.config, "type_vocab_size", 0) > 0
+    return transformer, uses_token_types, int(transformer.config.hidden_size)
+
+
+def _example_text_inputs(
+    batch: int, tokens: int, vocab_size: int, uses_token_types: bool, generator: torch.Generator
+) -> list[torch.Tensor]:
+    input_ids = torch.randint(1000, max(1001, vocab_size - 1), (batch, tokens), generator=generator)
+    attention_mask = torch.ones(batch, tokens, dtype=torch.long)
+    attention_mask[0, tokens - 2 :] = 0  # a padded row, so masking is traced too
+    inputs = [input_ids, attention_mask]
+    if uses_token_types:
+        inputs.append(torch.zeros(batch, tokens, dtype=torch.long))
+    return inputs
+
+
+def _example_text_mask(batch: int, tokens: int) -> torch.Tensor:
+    mask = torch.ones(batch, tokens)
+    mask[0, tokens // 2 :] = 0
+    return mask
+
+
+def _copy_tokenizer(text_encoder_dir: Path, destination: Path, max_tokens: int) -> None:
+    from tokenizers import Tokenizer
+
+    destination.mkdir(parents=True, exist_ok=True)
+    for file_name in TOKENIZER_FILES:
+        if (text_encoder_dir / file_name).exists():
+            shutil.copy2(text_encoder_dir / file_name, destination / file_name)
+    # The shipped tokenizer.json pads every prompt to 128 tokens (~9x slower text stage);
+    # the runtime pads a batch itself, so store it unpadded and truncated at max_tokens.
+    tokenizer = Tokenizer.from_file(str(text_encoder_dir / "tokenizer.json"))
+    tokenizer.no_padding()
+    tokenizer.enable_truncation(max_length=max_tokens)
+    tokenizer.save(str(destination / "tokenizer.json"))
+
+
+def export_model_folder(
+    model: nn.Module, text_encoder_dir: Path, out_dir: Path, options: ExportOptions
+) -> dict[str, Any]:
+    """Export `model` and the text encoder into `out_dir`; returns the card written there."""
+    model = model.eval()
+    input_size = int(model.config.input_size)
+    generator = torch.Generator().manual_seed(options.seed)
+    transformer, uses_token_types, text_dim = load_text_transformer(text_encoder_dir)
+    vocab_size = int(transformer.config.vocab_size)
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".export-", dir=out_dir.parent))
+    try:
+        example_image = torch.randn(2, 3, input_size, input_size, generator=generator)
+        example_tokens = torch.randn(2, 8, text_dim, generator=generator)
+        example_mask = _example_text_mask(2, 8)
+        with torch.inference_mode():
+            example_features = model.encode_image(example_image)
+            feature_names = sorted(example_features)
+            output_keys = graphs.decoder_output_keys(
+                model.decode(example_features, example_tokens, example_mask)
+            )
+        example_features = {name: value.clone() for name, value in example_features.items()}
+        graphs.export_image_encoder(
+            model, feature_names, example_image, staging / "image_encoder.onnx"
+        )
+        graphs.export_grasp_decoder(
+            model,
+            feature_names,
+            output_keys,
+            example_features,
+            example_tokens,
+            example_mask,
+            staging / "grasp_decoder.onnx",
+        )
+        text_inputs = _example_text_inputs(2, 9, vocab_size, uses_token_types, generator)
+        text_input_names = graphs.export_text_encoder(
+            transformer, uses_token_types, text_inputs, staging / "text_encoder.onnx"
+        )
+        _copy_tokenizer(text_encoder_dir, staging / "tokenizer", options.max_tokens)
+
+        grasp_report = parity.check_grasp_network(
+            model, staging, feature_names, output_keys, input_size, text_dim, options.seed + 1
+        )
+        text_report = parity.check_text_encoder(
+            transformer,
+            staging / "text_encoder.onnx",
+            text_input_names,
+            vocab_size,
+            options.seed + 2,
+        )
+        text_file = "text_encoder.onnx"
+        if options.quantize_text == "int8":
+            graphs.quantize_text_encoder_int8(
+                staging / "text_encoder.onnx", staging / "text_encoder.int8.onnx"
+            )
+            text_report["int8"] = parity.compare_text_encoders(
+                staging / "text_encoder.onnx",
+                staging / "text_encoder.int8.onnx",
+                text_input_names,
+                vocab_size,
+                options.seed + 3,
+            )
+            # Ship only the int8 graph, under the contract's file name.
+            (staging / "text_encoder.onnx").unlink()
+            (staging / "text_encoder.int8.onnx").rename(staging / text_file)
+        elif options.quantize_text is not None:
+            raise ValueError(f"unknown --quantize-text {options.quantize_text!r} (only 'int8')")
+
+        card = card_module.build_card(
+            model=model,
+            transformer=transformer,
+            folder=staging,
+            options=options,
+            input_size=input_size,
+            feature_names=feature_names,
+            output_names=[graphs.DECODER_OUTPUTS[key] for key in output_keys],
+            text_input_names=text_input_names,
+            text_dim=text_dim,
+            text_encoder_name=text_encoder_dir.name,
+            parity_report={"grasp_network": grasp_report, "text_encoder": text_report},
+            preprocess={
+                "mean": IMAGENET_MEAN,
+                "std": IMAGENET_STD,
+                "pad_value": options.pad_value,
+                "color": "RGB",
+                "resize": "letterbox",
+            },
+        )
+        (staging / "card.json").write_text(json.dumps(card, indent=2) + "\n")
+        if out_dir.exists():
+            shutil.rmtree(out_dir)
+        staging.rename(out_dir)
+        return card
+    finally:
+        if staging.exists():
+            shutil.rmtree(staging)
