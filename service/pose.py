@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import io
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, TypedDict
 
@@ -30,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from PIL import Image
 
-from maskgrasp.geometry import as_grasps
+from maskgrasp.geometry import as_grasps, within_gripper_limits
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 NPY_MAGIC = b"\x93NUMPY"
@@ -39,8 +40,11 @@ NPY_MAX_HEADER_BYTES = 4096
 # The part of the rectangle whose depth is trusted: the fingers' ends touch the background and
 # the jaw's edges may overhang the object, so only the central region is sampled.
 INNER_FRACTION = 0.5
-# Below this share of valid depth pixels in the inner region the median says too little.
+# Below this share of valid depth samples in the inner region the median says too little.
 MIN_VALID_FRACTION = 0.2
+# Sample grid over the inner region (odd counts, so the centre is one of the points).
+SAMPLES_ALONG = 9
+SAMPLES_ACROSS = 5
 
 PoseStatus = Literal["ok", "no_valid_depth", "outside_depth_image"]
 
@@ -254,28 +258,57 @@ def metric_lengths(
     return opening, jaw
 
 
-def inner_region_depths(
-    grasp: NDArray[np.float64],
+def inner_region_samples(
+    grasps: ArrayLike, depth_m: NDArray[np.floating], inner_fraction: float = INNER_FRACTION
+) -> NDArray[np.float64]:
+    """Depths (N, S) at a fixed grid of S points over each grasp's central region, NaN if missing.
+
+    The grid spans `inner_fraction` of the opening and of the jaw, always holds the centre, and
+    is the same for every grasp so that all candidates of a request are sampled in one numpy
+    step (the gripper-limit filter runs on hundreds of them). Points outside the image count
+    as missing.
+    """
+    array = as_grasps(grasps) if np.size(grasps) else np.zeros((0, 5))
+    height, width = depth_m.shape
+    along = np.linspace(-0.5, 0.5, SAMPLES_ALONG) * inner_fraction  # (A,) fractions of w
+    across = np.linspace(-0.5, 0.5, SAMPLES_ACROSS) * inner_fraction  # (C,) fractions of h
+    along_grid, across_grid = (grid.reshape(-1) for grid in np.meshgrid(along, across))  # (S,)
+    x, y, w, h, angle = (column[:, None] for column in array.T)  # (N, 1) each
+    # Closing axis (cos a, -sin a), jaw axis (sin a, cos a), as in maskgrasp.geometry.
+    points_x = x + along_grid * w * np.cos(angle) + across_grid * h * np.sin(angle)  # (N, S)
+    points_y = y - along_grid * w * np.sin(angle) + across_grid * h * np.cos(angle)  # (N, S)
+    columns, rows = np.floor(points_x).astype(np.int64), np.floor(points_y).astype(np.int64)
+    inside = (columns >= 0) & (columns < width) & (rows >= 0) & (rows < height)
+    samples = np.full(columns.shape, np.nan)
+    samples[inside] = depth_m[rows[inside], columns[inside]]
+    samples[~(samples > 0)] = np.nan  # NaN stays NaN; zero and negative readings become NaN
+    return samples
+
+
+def depth_estimates(
+    grasps: ArrayLike,
     depth_m: NDArray[np.floating],
     inner_fraction: float = INNER_FRACTION,
-) -> NDArray[np.floating]:
-    """Depths of the pixels whose centres lie in the grasp's central `inner_fraction` rectangle.
+    min_valid_fraction: float = MIN_VALID_FRACTION,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Robust depth (N,) of each grasp, NaN when unsupported, and the valid share of samples (N,).
 
-    Never empty for a centre inside the image: the pixel under the centre is always included.
+    The median of the valid samples: holes, speckle and a few background pixels do not move it.
     """
-    x, y, w, h, angle = grasp
-    height, width = depth_m.shape
-    half_along, half_across = inner_fraction * w / 2, inner_fraction * h / 2
-    reach = math.hypot(half_along, half_across)
-    column_low, column_high = max(0, math.floor(x - reach)), min(width, math.ceil(x + reach) + 1)
-    row_low, row_high = max(0, math.floor(y - reach)), min(height, math.ceil(y + reach) + 1)
-    rows, columns = np.mgrid[row_low:row_high, column_low:column_high]  # (r, c) each
-    offset_x, offset_y = columns + 0.5 - x, rows + 0.5 - y
-    along = offset_x * math.cos(angle) - offset_y * math.sin(angle)
-    across = offset_x * math.sin(angle) + offset_y * math.cos(angle)
-    inside = (np.abs(along) <= half_along) & (np.abs(across) <= half_across)
-    inside |= (rows == math.floor(y)) & (columns == math.floor(x))
-    return depth_m[rows[inside], columns[inside]]
+    samples = inner_region_samples(grasps, depth_m, inner_fraction)
+    if samples.shape[0] == 0:
+        return np.zeros(0), np.zeros(0)
+    valid_fraction = np.isfinite(samples).mean(axis=1)
+    supported = valid_fraction >= max(min_valid_fraction, 1e-9)
+    # Row-wise median of the valid samples via one sort (NaN sorts last); np.nanmedian loops
+    # in Python over rows and costs ~50 ms for a thousand candidates.
+    ordered = np.sort(samples, axis=1)  # (N, S)
+    counts = np.isfinite(samples).sum(axis=1)  # (N,)
+    rows = np.arange(len(samples))
+    low = ordered[rows, np.maximum(counts - 1, 0) // 2]
+    high = ordered[rows, counts // 2]
+    depth = np.where(supported, (low + high) / 2, np.nan)
+    return depth, valid_fraction
 
 
 def grasp_poses(
@@ -292,47 +325,41 @@ def grasp_poses(
     """
     array = as_grasps(grasps) if np.size(grasps) else np.zeros((0, 5))
     height, width = depth_m.shape
+    depth, valid_fraction = depth_estimates(array, depth_m, inner_fraction, min_valid_fraction)
     quaternions = yaw_quaternion(array[:, 4]) if len(array) else np.zeros((0, 4))
+    openings, jaws = metric_lengths(array, depth, intrinsics)
+    # Grasp pixels put pixel centres at i + 0.5, intrinsics at i.
+    position_x = (array[:, 0] - 0.5 - intrinsics.cx) * depth / intrinsics.fx
+    position_y = (array[:, 1] - 0.5 - intrinsics.cy) * depth / intrinsics.fy
     results: list[GraspPose] = []
-    for grasp, quaternion in zip(array, quaternions, strict=True):
-        x, y = float(grasp[0]), float(grasp[1])
+    for index, (x, y) in enumerate(array[:, :2]):
+        share = float(valid_fraction[index])
         if not (0 <= x < width and 0 <= y < height):
             results.append(
-                {"pose": None, "pose_status": "outside_depth_image", "depth_valid_fraction": 0.0}
+                {"pose": None, "pose_status": "outside_depth_image", "depth_valid_fraction": share}
             )
-            continue
-        samples = inner_region_depths(grasp, depth_m, inner_fraction)
-        valid = samples[np.isfinite(samples) & (samples > 0)]
-        valid_fraction = len(valid) / len(samples)
-        if len(valid) == 0 or valid_fraction < min_valid_fraction:
+        elif not np.isfinite(depth[index]):
             results.append(
-                {
-                    "pose": None,
-                    "pose_status": "no_valid_depth",
-                    "depth_valid_fraction": valid_fraction,
-                }
+                {"pose": None, "pose_status": "no_valid_depth", "depth_valid_fraction": share}
             )
-            continue
-        z = float(np.median(valid))
-        # Grasp pixels put pixel centres at i + 0.5, intrinsics at i.
-        u, v = x - 0.5, y - 0.5
-        opening, jaw = metric_lengths(grasp, np.array([z]), intrinsics)
-        pose: Pose = {
-            "position": {
-                "x": (u - intrinsics.cx) * z / intrinsics.fx,
-                "y": (v - intrinsics.cy) * z / intrinsics.fy,
-                "z": z,
-            },
-            "orientation": {
-                "x": float(quaternion[0]),
-                "y": float(quaternion[1]),
-                "z": float(quaternion[2]),
-                "w": float(quaternion[3]),
-            },
-            "opening_m": float(opening[0]),
-            "jaw_m": float(jaw[0]),
-        }
-        results.append({"pose": pose, "pose_status": "ok", "depth_valid_fraction": valid_fraction})
+        else:
+            quaternion = quaternions[index]
+            pose: Pose = {
+                "position": {
+                    "x": float(position_x[index]),
+                    "y": float(position_y[index]),
+                    "z": float(depth[index]),
+                },
+                "orientation": {
+                    "x": float(quaternion[0]),
+                    "y": float(quaternion[1]),
+                    "z": float(quaternion[2]),
+                    "w": float(quaternion[3]),
+                },
+                "opening_m": float(openings[index]),
+                "jaw_m": float(jaws[index]),
+            }
+            results.append({"pose": pose, "pose_status": "ok", "depth_valid_fraction": share})
     return results
 
 
@@ -349,6 +376,29 @@ def exceeds_opening(poses: list[GraspPose], max_opening_m: float | None) -> NDAr
         pose = result["pose"]
         flags[index] = pose is not None and pose["opening_m"] > max_opening_m
     return flags
+
+
+def metric_gripper_filter(
+    depth_m: NDArray[np.floating],
+    intrinsics: CameraIntrinsics,
+    max_opening_m: float | None = None,
+    min_jaw_m: float | None = None,
+) -> Callable[[NDArray[np.float64]], NDArray[np.bool_]]:
+    """A `gripper_filter` for GraspRuntime.postprocess: keep grasps (M, 5) the gripper can execute.
+
+    Runs on every candidate before NMS and top-k, so a request still gets top_k executable
+    grasps. Same depth estimate as :func:`grasp_poses`; grasps without depth are kept (they are
+    flagged later, not silently dropped).
+    """
+
+    def keep(grasps: NDArray[np.float64]) -> NDArray[np.bool_]:
+        depth, _ = depth_estimates(grasps, depth_m)
+        openings, jaws = metric_lengths(grasps, depth, intrinsics)
+        unknown = ~np.isfinite(depth)
+        executable = within_gripper_limits(openings, jaws, max_opening_m, min_jaw_m)
+        return np.asarray(executable | unknown, dtype=bool)
+
+    return keep
 
 
 if __name__ == "__main__":

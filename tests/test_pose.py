@@ -19,8 +19,11 @@ from service.pose import (
     DepthError,
     check_aligned,
     decode_depth,
+    depth_estimates,
     exceeds_opening,
     grasp_poses,
+    inner_region_samples,
+    metric_gripper_filter,
     metric_lengths,
     yaw_quaternion,
 )
@@ -281,3 +284,55 @@ def test_decoded_png_depth_feeds_grasp_poses_end_to_end(tmp_path: Path) -> None:
     buffer = io.BytesIO()
     np.save(buffer, depth)
     assert np.allclose(decode_depth(buffer.getvalue()), depth)
+
+
+def test_depth_estimate_is_the_median_of_the_valid_samples() -> None:
+    rng = np.random.default_rng(3)
+    depth = rng.uniform(0.3, 1.0, (120, 160)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.3] = np.nan
+    grasps = np.column_stack(
+        [
+            rng.uniform(0, 160, 200),
+            rng.uniform(0, 120, 200),
+            rng.uniform(5, 60, 200),
+            rng.uniform(3, 20, 200),
+            rng.uniform(-1.5, 1.5, 200),
+        ]
+    )
+    samples = inner_region_samples(grasps, depth)
+    estimate, valid_fraction = depth_estimates(grasps, depth, min_valid_fraction=0.0)
+    for row, estimated, share in zip(samples, estimate, valid_fraction, strict=True):
+        finite = row[np.isfinite(row)]
+        assert share == pytest.approx(len(finite) / len(row))
+        if len(finite):
+            assert estimated == pytest.approx(float(np.median(finite)))
+        else:
+            assert np.isnan(estimated)
+
+
+def test_samples_follow_the_rotated_closing_axis() -> None:
+    # Depth increases with the column only: a vertical closing axis (angle pi/2) sees one column,
+    # a horizontal one sees a spread of columns.
+    depth = np.tile(np.arange(1, 201, dtype=np.float32) / 100, (200, 1))  # (H, W), z = (col+1)/100
+    vertical = inner_region_samples([[100.5, 100.5, 80.0, 2.0, -math.pi / 2]], depth)[0]
+    horizontal = inner_region_samples([[100.5, 100.5, 80.0, 2.0, 0.0]], depth)[0]
+    assert np.ptp(vertical) == pytest.approx(0.0, abs=0.011)
+    assert np.ptp(horizontal) == pytest.approx(0.40, abs=0.02)  # half of 80 px
+
+
+def test_metric_gripper_filter_keeps_narrow_and_unmeasured_grasps() -> None:
+    depth = np.full((100, 100), 0.6, dtype=np.float32)
+    depth[:40, :40] = np.nan
+    # The third grasp opens 6 cm wide if it were at 0.6 m, but its region has no depth at all.
+    grasps = np.array(
+        [[50.0, 70.0, 80.0, 10.0, 0.0], [50.0, 70.0, 20.0, 10.0, 0.0], [10.0, 10.0, 60.0, 4.0, 0.0]]
+    )
+    keep = metric_gripper_filter(depth, CAMERA, max_opening_m=0.05)(grasps)
+    assert keep.tolist() == [False, True, True]
+    jaw_limited = metric_gripper_filter(depth, CAMERA, min_jaw_m=0.005)(grasps)
+    assert jaw_limited.tolist() == [True, True, True]  # 10 px at 0.6 m, f=600 is 1 cm
+    assert metric_gripper_filter(depth, CAMERA, min_jaw_m=0.02)(grasps).tolist() == [
+        False,
+        False,
+        True,
+    ]
