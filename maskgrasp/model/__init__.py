@@ -1,0 +1,1 @@
+"""MaskGrasp network parts; see maskgrasp/model/maskgrasp.py for the composition."""

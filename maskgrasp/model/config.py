@@ -1,0 +1,68 @@
+"""The MaskGrasp configuration dataclass, saved inside every checkpoint.
+
+Every field has a default that reproduces the reference model; a training recipe
+(configs/*.toml, section [model]) overrides some of them. Run nothing here: import
+`MaskGraspConfig` and pass it to `maskgrasp.model.maskgrasp.MaskGrasp`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass
+class MaskGraspConfig:
+    # Input: square RGB side S in pixels (images are letterboxed to S x S).
+    input_size: int = 224
+    # Backbone: MobileNetV2 width 1.0; ImageNet weights from the offline package when present.
+    pretrained_backbone: bool = True
+    # Frozen in the grasp stage (it belongs to the segmentation extractor; see docs/architecture.md).
+    freeze_backbone: bool = True
+    # Dense heads work at stride 8 (28 x 28 cells at 224).
+    feature_stride: int = 8
+    # Channels of the proposal head's neck (the map the grasp-region features are sampled from).
+    proposal_channels: int = 96
+    # Channels of the segmentation features F^seg and size of the instance embedding.
+    segmentation_channels: int = 64
+    instance_embedding_dim: int = 8
+    # Number of grasp proposals M kept in-graph (local-peak test + top-k).
+    num_proposals: int = 64
+    # Reference length (pixels) for the log-width / log-height regression.
+    size_reference: float = 32.0
+    # RoI sampling grid inside each rotated rectangle (along w, along h) and how much
+    # larger than the rectangle the sampled window is (context around the fingers).
+    roi_grid: tuple[int, int] = (4, 4)
+    roi_context_scale: float = 1.5
+    # Token width d and heads of the mask-guided attention.
+    model_dim: int = 128
+    num_heads: int = 4
+    # Width of the frozen text encoder's token embeddings (384 for all-MiniLM-L6-v2).
+    text_dim: int = 384
+    # Self-attention layers over the fused proposal tokens in the grasping module, so that a
+    # proposal can be compared with the others ("the left cup").
+    context_layers: int = 1
+    dropout: float = 0.0
+    # Ablation switch: without segmentation features (F^seg, z^seg and L_cor disappear).
+    use_segmentation: bool = True
+    # Extra fields a checkpoint may carry that this version does not know are kept here.
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def feature_size(self) -> int:
+        return self.input_size // self.feature_stride
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> MaskGraspConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        kwargs = {k: v for k, v in values.items() if k in known}
+        if "roi_grid" in kwargs:
+            kwargs["roi_grid"] = tuple(kwargs["roi_grid"])
+        unknown = {k: v for k, v in values.items() if k not in known}
+        config = cls(**kwargs)
+        config.extra.update(unknown)
+        return config

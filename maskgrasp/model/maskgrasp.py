@@ -1,0 +1,241 @@
+"""MaskGrasp: language-driven grasp detection with mask-guided attention (top model).
+
+It only composes the parts, top to bottom:
+
+    image -> Backbone -> ProposalHead -> top-M proposals -> RoI tokens F^vis
+                      -> SegmentationHead -> F^seg sampled in each proposal
+    text tokens (frozen encoder) -> F^text
+    MaskGuidedAttention(F^text, F^vis, F^seg) -> z^text, z^vis, z^seg
+    ScoringHead -> one language-conditioned score per proposal + presence
+
+`encode_image` holds everything text-free and `decode` the rest, so the model exports
+as two ONNX graphs (docs/interfaces.md). Shapes for every tensor: docs/architecture.md.
+
+    python -m maskgrasp.model.maskgrasp   # builds the default model, prints parameter counts
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from torch import nn
+
+from maskgrasp.model.attention import MaskGuidedAttention
+from maskgrasp.model.backbone import TAP_CHANNELS, Backbone
+from maskgrasp.model.config import MaskGraspConfig
+from maskgrasp.model.proposal_head import (
+    GRASPABILITY,
+    ProposalHead,
+    cell_centres,
+    decode_dense_rects,
+    gather_cells,
+    select_proposals,
+)
+from maskgrasp.model.roi import sample_rectangles
+from maskgrasp.model.scoring_head import ScoringHead
+from maskgrasp.model.segmentation_head import SegmentationHead
+
+Stage = Literal["segmentation", "grasp"]
+GEOMETRY_FEATURES = 7  # x/S, y/S, log w, log h, sin 2a, cos 2a, proposal probability
+
+
+class MaskGrasp(nn.Module):
+    def __init__(self, config: MaskGraspConfig):
+        super().__init__()
+        self.config = config
+        d = config.model_dim
+        roi_points = config.roi_grid[0] * config.roi_grid[1]
+        self.backbone = Backbone(pretrained=config.pretrained_backbone)
+        self.segmentation_head = (
+            SegmentationHead(config, TAP_CHANNELS) if config.use_segmentation else None
+        )
+        self.proposal_head = ProposalHead(config, TAP_CHANNELS)
+        self.roi_projection = nn.Linear(config.proposal_channels * roi_points, d)
+        self.geometry_projection = nn.Linear(GEOMETRY_FEATURES, d)
+        self.vision_norm = nn.LayerNorm(d)
+        self.segmentation_projection = (
+            nn.Sequential(nn.Linear(config.segmentation_channels * roi_points, d), nn.LayerNorm(d))
+            if config.use_segmentation
+            else None
+        )
+        self.text_projection = nn.Sequential(nn.Linear(config.text_dim, d), nn.LayerNorm(d))
+        self.attention = MaskGuidedAttention(
+            d, config.num_heads, config.use_segmentation, config.dropout
+        )
+        self.scoring_head = ScoringHead(
+            d, config.num_heads, config.use_segmentation, config.context_layers, config.dropout
+        )
+        self.stage: Stage = "grasp"
+        self.set_stage("grasp")
+
+    # ----------------------------------------------------------------- training stages
+    def frozen_modules(self) -> list[nn.Module]:
+        """Modules that do not learn in the current stage (kept in eval mode too)."""
+        if self.stage == "segmentation":
+            learning = {"backbone", "segmentation_head"}
+            return [m for name, m in self.named_children() if name not in learning]
+        frozen: list[nn.Module] = []
+        if self.config.freeze_backbone:
+            frozen.append(self.backbone)
+        if self.segmentation_head is not None:
+            frozen.append(self.segmentation_head)
+        return frozen
+
+    def set_stage(self, stage: Stage) -> None:
+        """Segmentation pre-training, or the grasp stage with the extractor frozen."""
+        self.stage = stage
+        for parameter in self.parameters():
+            parameter.requires_grad_(True)
+        for module in self.frozen_modules():
+            for parameter in module.parameters():
+                parameter.requires_grad_(False)
+        self.train(self.training)
+
+    def train(self, mode: bool = True) -> MaskGrasp:
+        super().train(mode)
+        # Frozen BatchNorm statistics must not drift while the rest trains.
+        for module in self.frozen_modules():
+            module.eval()
+        return self
+
+    # ----------------------------------------------------------------- image side
+    def encode_segmentation(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Segmentation pre-training outputs (no proposals, no text)."""
+        assert self.segmentation_head is not None, "use_segmentation=False has no segmentation"
+        c8, c16, c32 = self.backbone(image)
+        _, foreground, embeddings = self.segmentation_head(c8, c16, c32)
+        return {"pred_foreground": foreground, "pred_instance_embedding": embeddings}
+
+    def encode_image_with_extras(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
+        config = self.config
+        c8, c16, c32 = self.backbone(image)
+        proposal_features, dense = self.proposal_head(c8, c16, c32)  # [B,Cp,Hf,Wf], [B,7,Hf,Wf]
+        dense_rects = decode_dense_rects(dense, config.feature_stride, config.size_reference)
+        cells, proposal_logits = select_proposals(dense[:, GRASPABILITY], config.num_proposals)
+        proposal_rects = gather_cells(dense_rects, cells)  # [B,M,5]
+
+        # Token geometry and sampling positions carry no gradient back into the boxes:
+        # the scorer must rank proposals, not move them.
+        rects = proposal_rects.detach()
+        vision_features = sample_rectangles(
+            proposal_features, rects, config.input_size, config.roi_grid, config.roi_context_scale
+        )  # [B,M,Cp*G]
+        x, y, w, h, angle = rects.unbind(-1)
+        geometry = torch.stack(
+            [
+                x / config.input_size,
+                y / config.input_size,
+                torch.log(w / config.size_reference),
+                torch.log(h / config.size_reference),
+                torch.sin(2.0 * angle),
+                torch.cos(2.0 * angle),
+                torch.sigmoid(proposal_logits.detach()),
+            ],
+            dim=-1,
+        )  # [B,M,7]
+        vision_tokens = self.vision_norm(
+            self.roi_projection(vision_features) + self.geometry_projection(geometry)
+        )  # F^vis [B,M,d]
+        outputs = {
+            "vision_tokens": vision_tokens,
+            "proposal_rects": proposal_rects,
+            "proposal_logits": proposal_logits,
+            "proposal_cells": cells,
+            "pred_dense": dense,
+        }
+        if self.segmentation_head is not None and self.segmentation_projection is not None:
+            segmentation_features, foreground, embeddings = self.segmentation_head(c8, c16, c32)
+            segmentation_sampled = sample_rectangles(
+                segmentation_features,
+                rects,
+                config.input_size,
+                config.roi_grid,
+                config.roi_context_scale,
+            )  # [B,M,Cs*G]
+            outputs["segmentation_tokens"] = self.segmentation_projection(segmentation_sampled)
+            outputs["pred_foreground"] = foreground
+            outputs["pred_instance_embedding"] = embeddings
+        return outputs
+
+    def encode_image(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
+        """image [B,3,S,S] -> the text-free tensors `decode` needs."""
+        extras = self.encode_image_with_extras(image)
+        keys = ["vision_tokens", "proposal_rects"]
+        if "segmentation_tokens" in extras:
+            keys.append("segmentation_tokens")
+        return {key: extras[key] for key in keys}
+
+    # ----------------------------------------------------------------- text side
+    def decode_with_extras(
+        self,
+        image_features: dict[str, torch.Tensor],
+        text_tokens: torch.Tensor,
+        text_mask: torch.Tensor,
+    ) -> dict[str, torch.Tensor]:
+        text_padding = text_mask < 0.5  # [B,K] True = padding
+        f_text = self.text_projection(text_tokens)  # [B,K,d]
+        z_text, z_vis, z_seg = self.attention(
+            f_text,
+            text_padding,
+            image_features["vision_tokens"],
+            image_features.get("segmentation_tokens"),
+        )
+        scores, presence = self.scoring_head(z_text, text_padding, z_vis, z_seg)
+        rects = image_features["proposal_rects"]
+        outputs = {
+            "pred_rects": rects,
+            "pred_scores": scores,
+            "pred_presence": presence,
+            "pred_attention": self.attention_map(rects, scores),
+            "z_vis": z_vis,
+        }
+        if z_seg is not None:
+            outputs["z_seg"] = z_seg
+        return outputs
+
+    def decode(
+        self,
+        image_features: dict[str, torch.Tensor],
+        text_tokens: torch.Tensor,
+        text_mask: torch.Tensor,
+    ) -> dict[str, torch.Tensor]:
+        """Encoder outputs + text tokens [B,K,D], mask [B,K] -> rects, scores, presence, map."""
+        outputs = self.decode_with_extras(image_features, text_tokens, text_mask)
+        keys = ("pred_rects", "pred_scores", "pred_presence", "pred_attention")
+        return {key: outputs[key] for key in keys}
+
+    def attention_map(self, rects: torch.Tensor, scores: torch.Tensor) -> torch.Tensor:
+        """Score-weighted proposal footprint [B,Hf,Wf] in 0..1 (for visualisation)."""
+        size, stride = self.config.feature_size, self.config.feature_stride
+        centres = cell_centres(size, size, stride, rects).reshape(2, size * size)  # [2,Hf*Wf]
+        weights = torch.softmax(scores, dim=1)  # [B,M]
+        dx = centres[0].view(1, 1, -1) - rects[..., 0:1]  # [B,M,Hf*Wf]
+        dy = centres[1].view(1, 1, -1) - rects[..., 1:2]  # [B,M,Hf*Wf]
+        sigma = (0.5 * rects[..., 2:3]).clamp(min=float(stride))  # [B,M,1]
+        footprint = torch.exp(-(dx * dx + dy * dy) / (2.0 * sigma * sigma))  # [B,M,Hf*Wf]
+        heat = (weights.unsqueeze(-1) * footprint).sum(1)  # [B,Hf*Wf]
+        heat = heat / heat.max(dim=1, keepdim=True).values.clamp(min=1e-12)
+        return heat.reshape(-1, size, size)  # [B,Hf,Wf]
+
+    # ----------------------------------------------------------------- both
+    def forward(
+        self, image: torch.Tensor, text_tokens: torch.Tensor, text_mask: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        """decode(encode_image(image)) plus the training extras (dense maps, z^vis, z^seg)."""
+        image_features = self.encode_image_with_extras(image)
+        outputs = self.decode_with_extras(image_features, text_tokens, text_mask)
+        for key in ("pred_dense", "proposal_logits", "proposal_cells"):
+            outputs[key] = image_features[key]
+        for key in ("pred_foreground", "pred_instance_embedding"):
+            if key in image_features:
+                outputs[key] = image_features[key]
+        return outputs
+
+
+if __name__ == "__main__":
+    from maskgrasp.model.registry import count_parameters
+
+    model = MaskGrasp(MaskGraspConfig())
+    for component, counts in count_parameters(model).items():
+        print(f"{component:>24}: {counts}")

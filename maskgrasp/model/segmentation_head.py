@@ -1,0 +1,33 @@
+"""Class-agnostic instance segmentation head: the segmentation extractor's F^seg.
+
+From the backbone's stride-8/16/32 maps it builds the segmentation features F^seg
+[B,Cs,Hf,Wf] and predicts from them a foreground logit and a per-pixel instance
+embedding (trained with a pull/push loss in the segmentation pre-training stage,
+see maskgrasp/losses.py). In the grasp stage it is frozen with the backbone.
+
+    python -m pytest tests/test_model_forward.py
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from maskgrasp.model.config import MaskGraspConfig
+from maskgrasp.model.proposal_head import FeaturePyramidNeck
+
+
+class SegmentationHead(nn.Module):
+    def __init__(self, config: MaskGraspConfig, tap_channels: tuple[int, int, int]):
+        super().__init__()
+        self.neck = FeaturePyramidNeck(tap_channels, config.segmentation_channels)
+        self.foreground = nn.Conv2d(config.segmentation_channels, 1, 1)
+        self.embedding = nn.Conv2d(config.segmentation_channels, config.instance_embedding_dim, 1)
+
+    def forward(
+        self, c8: torch.Tensor, c16: torch.Tensor, c32: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        features = self.neck(c8, c16, c32)  # F^seg [B,Cs,Hf,Wf]
+        foreground_logits = self.foreground(features).squeeze(1)  # [B,Hf,Wf]
+        embeddings = self.embedding(features)  # [B,E,Hf,Wf]
+        return features, foreground_logits, embeddings
