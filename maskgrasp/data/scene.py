@@ -39,7 +39,7 @@ IMAGE_SIZE = 416
 SPLIT_CODES = {"seen": 1, "unseen": 2, "all": 3}
 OBJECT_COUNT_WEIGHTS = {1: 0.05, 2: 0.15, 3: 0.25, 4: 0.24, 5: 0.18, 6: 0.13}
 MIN_VISIBLE_FRACTION = 0.6
-DUPLICATE_PROBABILITY = 0.75
+DUPLICATE_PROBABILITY = 0.85
 LOOK_ALIKE_PROBABILITY = 0.5
 PART_PROMPT_PROBABILITY = 0.5
 ABSENT_FRACTION = 0.2
@@ -96,7 +96,7 @@ def _choose_categories(rng: np.random.Generator, split: str) -> list[str]:
         pool = categories_for(split)
         targets = [str(rng.choice(pool))]
     chosen = [str(name) for name in targets]
-    if count >= 3 and rng.random() < DUPLICATE_PROBABILITY or count == 2 and rng.random() < 0.5:
+    if count >= 3 and rng.random() < DUPLICATE_PROBABILITY or count == 2 and rng.random() < 0.6:
         chosen.append(str(rng.choice(chosen)))
     while len(chosen) < count:
         look_alikes = [

@@ -78,8 +78,13 @@ class ObjectModel:
         thickness: float,
         part: str | None = None,
     ) -> None:
-        """`count` grasps spread along a segment, closing across it (perpendicular)."""
+        """At least `count` grasps spread along a segment, closing across it (perpendicular).
+
+        Long segments get one grasp every ~16 px, so the ground truth covers the places a
+        gripper could really take, without being dense enough for random grasps to score.
+        """
         direction = math.atan2(-(end[1] - start[1]), end[0] - start[0])
+        count = max(count, int(math.hypot(end[0] - start[0], end[1] - start[1]) // 16))
         for fraction in np.linspace(0.0, 1.0, count + 2)[1:-1] if count > 1 else [0.5]:
             x = start[0] + fraction * (end[0] - start[0])
             y = start[1] + fraction * (end[1] - start[1])
