@@ -157,12 +157,17 @@ def export_text_encoder(
 
 
 def quantize_text_encoder_int8(fp32_path: Path, int8_path: Path) -> None:
-    """Dynamic int8 weights for the text encoder (MatMul/Gemm): ~4x smaller, CPU-friendly."""
+    """Dynamic int8 weights for the text encoder: ~4x smaller (90 → 23 MB for MiniLM).
+
+    Gather is included because the word-embedding table is half of MiniLM's bytes; per-channel
+    scales keep the drift against fp32 about three times smaller than per-tensor ones.
+    """
     from onnxruntime.quantization import QuantType, quantize_dynamic
 
     quantize_dynamic(
         str(fp32_path),
         str(int8_path),
         weight_type=QuantType.QInt8,
-        op_types_to_quantize=["MatMul", "Gemm"],
+        op_types_to_quantize=["MatMul", "Gemm", "Gather"],
+        per_channel=True,
     )

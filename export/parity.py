@@ -134,19 +134,32 @@ def check_text_encoder(
 
 
 def compare_text_encoders(
-    fp32_path: Path, quantized_path: Path, names: list[str], vocab_size: int, seed: int
+    fp32_path: Path,
+    quantized_path: Path,
+    names: list[str],
+    vocab_size: int,
+    seed: int,
+    prompt_inputs: dict[str, np.ndarray] | None = None,
 ) -> dict[str, float]:
-    """How far the quantised text encoder's token embeddings drift from the fp32 ones."""
+    """How far the quantised text encoder's token embeddings drift from the fp32 ones.
+
+    Measured on random token ids and, when given, on tokenised example prompts.
+    """
     generator = torch.Generator().manual_seed(seed)
     fp32, quantized = _session(fp32_path), _session(quantized_path)
     worst, cosines = 0.0, []
-    for batch, tokens in CHECK_SHAPES:
-        inputs = {
+    batches = [
+        {
             name: value.numpy()
             for name, value in random_text_inputs(
                 names, vocab_size, batch, tokens, generator
             ).items()
         }
+        for batch, tokens in CHECK_SHAPES
+    ]
+    if prompt_inputs is not None:
+        batches.append(prompt_inputs)
+    for inputs in batches:
         reference, approximate = fp32.run(None, inputs)[0], quantized.run(None, inputs)[0]
         real = inputs["attention_mask"].astype(bool)
         worst = max(worst, _masked_max_difference(reference, approximate, inputs["attention_mask"]))

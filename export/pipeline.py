@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -25,6 +26,15 @@ from export import graphs, parity
 
 IMAGENET_MEAN = [0.485, 0.456, 0.406]
 IMAGENET_STD = [0.229, 0.224, 0.225]
+# Typical instructions, to measure what int8 does to real prompts (not only random token ids).
+SAMPLE_PROMPTS = [
+    "pick up the red mug by its handle",
+    "give me the banana",
+    "grasp the scissors by the blade",
+    "the small blue cup on the left",
+    "hand me the knife",
+    "take the green bottle next to the bowl",
+]
 TOKENIZER_FILES = [
     "tokenizer.json",
     "tokenizer_config.json",
@@ -49,12 +59,21 @@ class ExportOptions:
 
 
 def load_text_transformer(text_encoder_dir: Path) -> tuple[nn.Module, bool, int]:
-    """The frozen Hugging Face encoder, whether it takes token_type_ids, and its width D."""
-    from transformers import AutoModel
+    """The frozen Hugging Face encoder, whether it takes token_type_ids, and its width D.
 
-    transformer = AutoModel.from_pretrained(str(text_encoder_dir)).eval()
-    uses_token_types = getattr(transformer.config, "type_vocab_size", 0) > 0
-    return transformer, uses_token_types, int(transformer.config.hidden_size)
+    Loaded the way maskgrasp.text.TextEncoder loads it (a CLIP folder gives its text tower).
+    """
+    from transformers import AutoConfig, AutoModel, AutoTokenizer, CLIPTextModel
+
+    config = AutoConfig.from_pretrained(str(text_encoder_dir))
+    if config.model_type in ("clip", "clip_text_model"):
+        transformer = CLIPTextModel.from_pretrained(str(text_encoder_dir))
+    else:
+        transformer = AutoModel.from_pretrained(str(text_encoder_dir))
+    tokenizer = AutoTokenizer.from_pretrained(str(text_encoder_dir))
+    uses_token_types = "token_type_ids" in tokenizer.model_input_names
+    hidden = getattr(transformer.config, "hidden_size", None)
+    return transformer.eval(), uses_token_types, int(hidden or transformer.config.d_model)
 
 
 def _example_text_inputs(
@@ -88,6 +107,19 @@ def _copy_tokenizer(text_encoder_dir: Path, destination: Path, max_tokens: int) 
     tokenizer.no_padding()
     tokenizer.enable_truncation(max_length=max_tokens)
     tokenizer.save(str(destination / "tokenizer.json"))
+
+
+def _tokenised_prompts(tokenizer_dir: Path, names: list[str]) -> dict[str, np.ndarray]:
+    from tokenizers import Tokenizer
+
+    tokenizer = Tokenizer.from_file(str(tokenizer_dir / "tokenizer.json"))
+    encodings = tokenizer.encode_batch(SAMPLE_PROMPTS)
+    length = max(len(encoding.ids) for encoding in encodings)
+    arrays = {name: np.zeros((len(encodings), length), np.int64) for name in names}
+    for row, encoding in enumerate(encodings):
+        arrays["input_ids"][row, : len(encoding.ids)] = encoding.ids
+        arrays["attention_mask"][row, : len(encoding.ids)] = 1
+    return arrays
 
 
 def export_model_folder(
@@ -152,6 +184,7 @@ def export_model_folder(
                 text_input_names,
                 vocab_size,
                 options.seed + 3,
+                prompt_inputs=_tokenised_prompts(staging / "tokenizer", text_input_names),
             )
             # Ship only the int8 graph, under the contract's file name.
             (staging / "text_encoder.onnx").unlink()

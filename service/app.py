@@ -1,0 +1,108 @@
+"""The app factory: ``create_app(settings)`` → a FastAPI app serving one exported model.
+
+The lifespan starts loading the model in a thread (the server answers /healthz at once and
+/readyz with 503 until the model is verified, loaded and warmed up) and, at shutdown, waits for
+the inferences in flight. Routers: grasp, health, model, metrics, plus the demo page and
+visualize routers of service/routers/. ``create_app_from_env`` is uvicorn's factory for
+``python -m service`` (several workers need an import string).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+
+from service.engine import Engine
+from service.errors import install_error_handlers
+from service.metrics import ServiceMetrics
+from service.middleware import ServiceMiddleware
+from service.routers import grasp, health, metrics, model
+from service.schemas import GraspJsonRequest
+from service.settings import Settings
+
+API_VERSION = "1.0.0"
+DESCRIPTION = """\
+Language-driven grasp detection (MaskGrasp, mask-guided attention) served with onnxruntime.
+Grasp convention: maskgrasp/geometry.py's module docstring. Every error answers
+`{"error": {"code": "...", "message": "..."}}`. Limits, thresholds and auth are configured with
+MASKGRASP_* environment variables (service/settings.py).
+"""
+# Routers other engineers own; included when their module is there.
+OPTIONAL_ROUTERS = ["service.routers.visualize", "service.routers.page"]
+
+logger = logging.getLogger("service")
+
+
+def _optional_routers() -> list[Any]:
+    routers = []
+    for module_name in OPTIONAL_ROUTERS:
+        if importlib.util.find_spec(module_name) is not None:
+            routers.append(importlib.import_module(module_name).router)
+    return routers
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+    service_metrics = ServiceMetrics()
+    engine = Engine(settings, service_metrics)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        engine.start_loading()
+        try:
+            yield
+        finally:
+            engine.shutdown()
+
+    app = FastAPI(
+        title="maskgrasp",
+        version=API_VERSION,
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    app.state.engine = engine
+    app.state.settings = settings
+    install_error_handlers(app)
+    for router in (grasp.router, health.router, model.router, metrics.router):
+        app.include_router(router)
+    for router in _optional_routers():
+        app.include_router(router)
+    app.add_middleware(ServiceMiddleware, settings=settings, metrics=service_metrics)
+    if settings.cors_origins:
+        # Outermost, so preflights and error answers carry the CORS headers too.
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origins,
+            allow_methods=["GET", "POST"],
+            allow_headers=["Authorization", "X-API-Key", "Content-Type"],
+            expose_headers=["X-Request-ID", "Retry-After"],
+        )
+    _document_json_body(app)
+    return app
+
+
+def _document_json_body(app: FastAPI) -> None:
+    """Put GraspJsonRequest into components: the hand-written request body refers to it."""
+    original = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            schema = original()
+            components = schema.setdefault("components", {}).setdefault("schemas", {})
+            components["GraspJsonRequest"] = GraspJsonRequest.model_json_schema(
+                ref_template="#/components/schemas/{model}"
+            )
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
+
+
+def create_app_from_env() -> FastAPI:
+    return create_app(Settings())

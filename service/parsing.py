@@ -1,0 +1,233 @@
+"""Parse a ``POST /grasp`` body (multipart/form-data or application/json) into a GraspQuery.
+
+One route takes both encodings, so it parses the body itself (FastAPI's own parameters cannot
+express "either"); the OpenAPI request body is written out in `GRASP_REQUEST_BODY`. Field rules
+are the same for both: prompts non-empty, at most MASKGRASP_MAX_PROMPT_CHARS characters and no
+control characters; top_k in 1..MASKGRASP_MAX_TOP_K; gripper limits positive and finite.
+Also used by the visualize router: ``query = await parse_grasp_request(request, settings)``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import unicodedata
+from dataclasses import dataclass, field
+from typing import Any
+
+from fastapi import Request
+from pydantic import ValidationError
+from starlette.datastructures import UploadFile
+
+from service.errors import ApiError
+from service.images import decode_base64_image
+from service.schemas import GraspJsonRequest
+from service.settings import Settings
+
+INTRINSIC_FIELDS = ("fx", "fy", "cx", "cy", "depth_scale")
+NUMBER_FIELDS = ("max_opening_px", "min_jaw_px", "max_opening_m", *INTRINSIC_FIELDS)
+MULTIPART_FIELDS = {"image", "prompt", "prompts", "top_k", "depth", *NUMBER_FIELDS}
+
+
+@dataclass
+class GraspQuery:
+    image_bytes: bytes
+    prompts: list[str]
+    multi: bool
+    top_k: int
+    max_opening_px: float | None = None
+    min_jaw_px: float | None = None
+    max_opening_m: float | None = None
+    depth_bytes: bytes | None = None
+    intrinsics: dict[str, float] = field(default_factory=dict)
+    extras: dict[str, str] = field(default_factory=dict)  # other form fields (visualize options)
+
+
+def invalid(message: str) -> ApiError:
+    return ApiError(422, "validation_error", message)
+
+
+def check_prompt(prompt: Any, settings: Settings) -> str:
+    if not isinstance(prompt, str):
+        raise invalid("each prompt must be a string")
+    stripped = prompt.strip()
+    if not stripped:
+        raise invalid("the prompt is empty")
+    if len(stripped) > settings.max_prompt_chars:
+        raise invalid(f"the prompt is over {settings.max_prompt_chars} characters")
+    # Control characters and lone surrogates: refused rather than fed to the tokenizer.
+    if any(unicodedata.category(char) in ("Cc", "Cs") for char in stripped):
+        raise invalid("the prompt contains control characters")
+    return stripped
+
+
+def check_prompts(
+    single: list[Any], many: list[Any] | None, settings: Settings
+) -> tuple[list[str], bool]:
+    if single and many is not None:
+        raise invalid("give either `prompt` or `prompts`, not both")
+    raw = many if many is not None else single
+    if not raw:
+        raise invalid("a prompt is required (`prompt` or `prompts`)")
+    if len(raw) > settings.max_prompts:
+        raise invalid(f"at most {settings.max_prompts} prompts per request")
+    multi = many is not None or len(single) > 1
+    return [check_prompt(prompt, settings) for prompt in raw], multi
+
+
+def check_top_k(value: Any, settings: Settings) -> int:
+    if value is None or value == "":
+        return min(settings.default_top_k, settings.max_top_k)
+    if isinstance(value, bool):
+        raise invalid("top_k must be an integer")
+    try:
+        number = int(value) if isinstance(value, int) else int(str(value).strip())
+    except ValueError:
+        raise invalid("top_k must be an integer") from None
+    if not 1 <= number <= settings.max_top_k:
+        raise invalid(f"top_k must be between 1 and {settings.max_top_k}")
+    return number
+
+
+def check_number(name: str, value: Any) -> float | None:
+    if value is None or value == "":
+        return None
+    if isinstance(value, bool):
+        raise invalid(f"{name} must be a number")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise invalid(f"{name} must be a number") from None
+    if not math.isfinite(number):
+        raise invalid(f"{name} must be finite")
+    if name in ("max_opening_px", "max_opening_m") and number <= 0:
+        raise invalid(f"{name} must be positive")
+    if name == "min_jaw_px" and number < 0:
+        raise invalid(f"{name} must not be negative")
+    return number
+
+
+def build_query(
+    image_bytes: bytes,
+    single: list[Any],
+    many: list[Any] | None,
+    values: dict[str, Any],
+    depth_bytes: bytes | None,
+    settings: Settings,
+) -> GraspQuery:
+    prompts, multi = check_prompts(single, many, settings)
+    numbers = {name: check_number(name, values.get(name)) for name in NUMBER_FIELDS}
+    intrinsics = {name: numbers[name] for name in INTRINSIC_FIELDS if numbers[name] is not None}
+    if numbers["max_opening_m"] is not None and depth_bytes is None:
+        raise invalid("max_opening_m needs a depth image and intrinsics fx, fy, cx, cy")
+    if depth_bytes is not None and not all(name in intrinsics for name in ("fx", "fy", "cx", "cy")):
+        raise invalid("depth needs the camera intrinsics fx, fy, cx, cy")
+    return GraspQuery(
+        image_bytes=image_bytes,
+        prompts=prompts,
+        multi=multi,
+        top_k=check_top_k(values.get("top_k"), settings),
+        max_opening_px=numbers["max_opening_px"],
+        min_jaw_px=numbers["min_jaw_px"],
+        max_opening_m=numbers["max_opening_m"],
+        depth_bytes=depth_bytes,
+        intrinsics=intrinsics,  # type: ignore[arg-type]
+    )
+
+
+async def _file_bytes(value: Any, name: str) -> bytes:
+    if isinstance(value, UploadFile):
+        return await value.read()
+    raise invalid(f"`{name}` must be a file part")
+
+
+async def parse_multipart(request: Request, settings: Settings) -> GraspQuery:
+    form = await request.form(max_files=4, max_fields=64, max_part_size=settings.max_body_bytes)
+    images = form.getlist("image")
+    if len(images) != 1:
+        raise invalid("exactly one `image` file part is required")
+    image_bytes = await _file_bytes(images[0], "image")
+    many: list[Any] | None = None
+    if "prompts" in form:
+        raw = form.get("prompts")
+        try:
+            many = json.loads(raw) if isinstance(raw, str) else None
+        except json.JSONDecodeError:
+            many = None
+        if not isinstance(many, list):
+            raise invalid("`prompts` must be a JSON array of strings")
+    single = [value for value in form.getlist("prompt")]
+    depth = form.get("depth")
+    depth_bytes = await _file_bytes(depth, "depth") if depth not in (None, "") else None
+    values = {name: form.get(name) for name in NUMBER_FIELDS + ("top_k",)}
+    for name, value in values.items():
+        if value is not None and not isinstance(value, str):
+            raise invalid(f"`{name}` must be a plain field, not a file")
+    query = build_query(image_bytes, single, many, values, depth_bytes, settings)
+    query.extras = {
+        key: value
+        for key, value in form.items()
+        if key not in MULTIPART_FIELDS and isinstance(value, str)
+    }
+    return query
+
+
+async def parse_json(request: Request, settings: Settings) -> GraspQuery:
+    body = await request.body()
+    try:
+        payload = json.loads(body)
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ApiError(400, "invalid_json", f"the body is not valid JSON: {error}") from None
+    try:
+        parsed = GraspJsonRequest.model_validate(payload)
+    except ValidationError as error:
+        first = error.errors()[0]
+        location = ".".join(str(part) for part in first.get("loc", ())) or "body"
+        raise invalid(f"{location}: {first.get('msg', 'invalid')}") from None
+    image_bytes = decode_base64_image(parsed.image)
+    depth_bytes = decode_base64_image(parsed.depth) if parsed.depth is not None else None
+    single = [parsed.prompt] if parsed.prompt is not None else []
+    values = parsed.model_dump(include={"top_k", *NUMBER_FIELDS})
+    return build_query(image_bytes, single, parsed.prompts, values, depth_bytes, settings)
+
+
+async def parse_grasp_request(request: Request, settings: Settings) -> GraspQuery:
+    content_type = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
+    if content_type == "multipart/form-data":
+        return await parse_multipart(request, settings)
+    if content_type == "application/json":
+        return await parse_json(request, settings)
+    raise ApiError(
+        415,
+        "unsupported_media_type",
+        f"content type {content_type or '(none)'} is not accepted; "
+        "send multipart/form-data or application/json",
+    )
+
+
+_FORM_PROPERTIES: dict[str, Any] = {
+    "image": {"type": "string", "format": "binary", "description": "JPEG, PNG, WebP or BMP"},
+    "prompt": {
+        "type": "string",
+        "description": "the instruction; repeat the field for several prompts",
+    },
+    "prompts": {"type": "string", "description": "several prompts as a JSON array of strings"},
+    "top_k": {"type": "integer", "minimum": 1, "description": "grasps per prompt (default 5)"},
+    "max_opening_px": {"type": "number", "exclusiveMinimum": 0},
+    "min_jaw_px": {"type": "number", "minimum": 0},
+    "max_opening_m": {"type": "number", "exclusiveMinimum": 0, "description": "needs depth"},
+    "depth": {"type": "string", "format": "binary", "description": "16-bit PNG or .npy"},
+    **{name: {"type": "number"} for name in INTRINSIC_FIELDS},
+}
+
+GRASP_REQUEST_BODY: dict[str, Any] = {
+    "required": True,
+    "content": {
+        "multipart/form-data": {
+            "schema": {"type": "object", "required": ["image"], "properties": _FORM_PROPERTIES},
+        },
+        "application/json": {
+            "schema": {"$ref": "#/components/schemas/GraspJsonRequest"},
+        },
+    },
+}

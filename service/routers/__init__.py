@@ -1,0 +1,1 @@
+"""HTTP routers, one per domain: grasp, health, model, metrics (and the demo page/visualize)."""

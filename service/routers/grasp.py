@@ -1,0 +1,136 @@
+"""``POST /grasp``: ranked grasps for one image and one or several prompts.
+
+The body is multipart/form-data or application/json (service/parsing.py); the answer has the
+single shape for one `prompt` and carries `results` for `prompts` or repeated `prompt` fields.
+Grasp coordinates follow maskgrasp/geometry.py's docstring (pixels of the original image).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+from fastapi import APIRouter, Request
+from fastapi.responses import JSONResponse
+
+from maskgrasp.runtime import PromptResult
+from service import pose
+from service.engine import Engine, Outcome
+from service.errors import GRASP_ERRORS
+from service.parsing import GRASP_REQUEST_BODY, parse_grasp_request
+from service.schemas import GraspResponse, MultiGraspResponse
+
+router = APIRouter(tags=["grasp"])
+
+DESCRIPTION = """\
+Detect grasps for the object a prompt names. Send the image as a multipart `image` file or as
+base64 in a JSON body. One `prompt` gives one answer; `prompts` (JSON array, or repeated
+multipart `prompt` fields) encode the image once and give `results`, one entry per prompt.
+
+Grasps are in pixels of the original image, whatever its size (the model input is an
+aspect-preserving letterbox); the convention is maskgrasp/geometry.py's: `center` (x column,
+y row, origin top-left, y down), `width` = opening along the closing axis, `height` = jaw size,
+`angle_rad` = direction of the closing axis from +x, counter-clockwise as displayed, in
+[-pi/2, pi/2). `score` and `presence` are calibrated probabilities (card.json calibration).
+
+Not in this scene: when `presence` is below `presence_threshold` (card calibration, or
+MASKGRASP_PRESENCE_THRESHOLD), `found` is false and `grasps` is empty.
+
+Order of decoding: proposals outside the image are discarded; grasps the gripper cannot execute
+(`max_opening_px`, `min_jaw_px`, and `max_opening_m` with depth + intrinsics) are dropped and
+counted in `dropped_by_gripper_limits`; rotated NMS (IoU > MASKGRASP_NMS_IOU) then keeps the
+`top_k` best (default 5, at most MASKGRASP_MAX_TOP_K). With `depth` (aligned 16-bit PNG or
+.npy) and `fx`, `fy`, `cx`, `cy` each grasp also carries a 3D `pose` (service/pose.py).
+
+Overload: beyond MASKGRASP_MAX_CONCURRENT_INFERENCES running and MASKGRASP_MAX_QUEUED_REQUESTS
+waiting, the answer is 503 `overloaded` with Retry-After, at once.
+"""
+
+
+def grasp_json(grasp: np.ndarray, score: float, rank: int, corners: np.ndarray) -> dict[str, Any]:
+    x, y, width, height, angle = (float(value) for value in grasp)
+    return {
+        "rank": rank,
+        "score": float(score),
+        "center": {"x": x, "y": y},
+        "width": width,
+        "height": height,
+        "angle_deg": math.degrees(angle),
+        "angle_rad": angle,
+        "corners": corners.tolist(),
+    }
+
+
+def answer_json(
+    result: PromptResult, text_cached: bool, poses: list[pose.GraspPose] | None
+) -> dict[str, Any]:
+    grasps = []
+    for index, (grasp, score) in enumerate(zip(result.grasps, result.scores, strict=True)):
+        item = grasp_json(grasp, float(score), index + 1, result.corners[index])
+        if poses is not None:
+            item.update(poses[index])
+        grasps.append(item)
+    return {
+        "prompt": result.prompt,
+        "found": result.found,
+        "presence": result.presence,
+        "grasps": grasps,
+        "text_cached": text_cached,
+        "dropped_by_gripper_limits": result.dropped_by_gripper_limits,
+        "candidates": result.candidates,
+    }
+
+
+def response_json(
+    engine: Engine, outcome: Outcome, multi: bool, request: Request, total_ms: float
+) -> dict[str, Any]:
+    runtime = engine.runtime
+    card = runtime.card if runtime else {}
+    answers = [
+        answer_json(result, cached, poses)
+        for result, cached, poses in zip(
+            outcome.results, outcome.text_cached, outcome.poses, strict=True
+        )
+    ]
+    body: dict[str, Any] = {
+        "request_id": request.scope.get("state", {}).get("request_id", ""),
+        "model": {
+            "name": str(card.get("name", "")),
+            "version": str(card.get("version", "")),
+            "interim": bool(card.get("interim", False)),
+        },
+        "image": {"width": outcome.width, "height": outcome.height},
+        "presence_threshold": runtime.presence_threshold if runtime else 0.5,
+    }
+    if multi:
+        body["results"] = answers
+    else:
+        body.update(answers[0])
+    body["timing_ms"] = {**outcome.timing_ms, "total": total_ms}
+    return body
+
+
+@router.post(
+    "/grasp",
+    summary="Ranked grasps for the object a prompt names",
+    description=DESCRIPTION,
+    response_model=None,
+    responses={
+        200: {"model": GraspResponse | MultiGraspResponse, "description": "ranked grasps"},
+        **GRASP_ERRORS,
+    },
+    openapi_extra={"requestBody": GRASP_REQUEST_BODY},
+)
+async def detect_grasps(request: Request) -> JSONResponse:
+    engine: Engine = request.app.state.engine
+    started = request.scope.get("state", {}).get("started", time.perf_counter())
+    query = await parse_grasp_request(request, engine.settings)
+    outcome = await engine.run(query, started)
+    total_ms = (time.perf_counter() - started) * 1000.0
+    metrics = engine.metrics
+    for stage, value in outcome.timing_ms.items():
+        metrics.stage_latency.labels(stage).observe(value / 1000.0)
+    metrics.stage_latency.labels("total").observe(total_ms / 1000.0)
+    return JSONResponse(response_json(engine, outcome, query.multi, request, total_ms))

@@ -1,0 +1,138 @@
+"""Request and response models of ``POST /grasp``, as documented in openapi.json.
+
+Coordinates follow maskgrasp/geometry.py (its module docstring is the reference): pixels of the
+original image, origin top-left, y down; `width` is the gripper opening along the closing axis,
+`height` the jaw size; `angle_rad` is the closing axis's direction from +x, counter-clockwise as
+the image is displayed, wrapped to [-π/2, π/2). The handlers build plain dicts of this shape;
+these models document it and validate JSON requests.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+CONVENTION = (
+    "Pixels of the original image, origin top-left, y down (maskgrasp/geometry.py docstring)."
+)
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class GraspJsonRequest(BaseModel):
+    """The application/json body; `image` (and `depth`) are base64 or data URLs."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    image: str = Field(description="base64 JPEG/PNG/WebP/BMP (a data: URL is accepted too)")
+    prompt: str | None = Field(None, description="one instruction; the answer has the single shape")
+    prompts: list[str] | None = Field(
+        None, description="several instructions for one image; the answer carries `results`"
+    )
+    top_k: int | None = Field(None, description="grasps per prompt after NMS (default 5)")
+    max_opening_px: FiniteFloat | None = Field(None, description="drop grasps wider than this")
+    min_jaw_px: FiniteFloat | None = Field(None, description="drop grasps whose jaw is shorter")
+    max_opening_m: FiniteFloat | None = Field(
+        None, description="metric opening limit; needs depth and fx, fy, cx, cy"
+    )
+    depth: str | None = Field(
+        None, description="base64 depth aligned to the image: 16-bit PNG or float32 .npy (metres)"
+    )
+    fx: FiniteFloat | None = None
+    fy: FiniteFloat | None = None
+    cx: FiniteFloat | None = None
+    cy: FiniteFloat | None = None
+    depth_scale: FiniteFloat | None = Field(None, description="metres per PNG unit (0.001)")
+
+
+class Point(BaseModel):
+    x: float
+    y: float
+
+
+class Position(BaseModel):
+    x: float
+    y: float
+    z: float
+
+
+class Quaternion(BaseModel):
+    x: float
+    y: float
+    z: float
+    w: float
+
+
+class Pose(BaseModel):
+    """Camera optical frame (x right, y down, z forward), metres; see service/pose.py."""
+
+    position: Position
+    orientation: Quaternion
+    opening_m: float
+    jaw_m: float
+
+
+class Grasp(BaseModel):
+    rank: int = Field(description="1 = best")
+    score: float = Field(description="calibrated probability that this grasp succeeds, 0..1")
+    center: Point = Field(description=CONVENTION)
+    width: float = Field(description="opening: distance between the fingers, pixels")
+    height: float = Field(description="jaw size: extent of each finger, pixels")
+    angle_deg: float = Field(description="closing-axis angle, degrees, CCW as displayed")
+    angle_rad: float = Field(description="closing-axis angle in [-pi/2, pi/2), CCW as displayed")
+    corners: list[list[float]] = Field(
+        description="four [x, y] corners in order around the rectangle (geometry.corners)"
+    )
+    pose: Pose | None = Field(None, description="only when depth and intrinsics are given")
+    pose_status: Literal["ok", "no_valid_depth", "outside_depth_image"] | None = None
+    depth_valid_fraction: float | None = None
+
+
+class PromptAnswer(BaseModel):
+    prompt: str
+    found: bool = Field(description="presence >= presence_threshold; when false `grasps` is empty")
+    presence: float = Field(description="calibrated probability that the target is in the image")
+    grasps: list[Grasp] = Field(description="ranked by score, after gripper limits, NMS, top_k")
+    text_cached: bool = Field(description="the prompt's text embedding came from the cache")
+    dropped_by_gripper_limits: int = Field(description="candidates the gripper cannot execute")
+    candidates: int = Field(description="proposals inside the image before limits and NMS")
+
+
+class ModelRef(BaseModel):
+    name: str
+    version: str
+    interim: bool
+
+
+class ImageSize(BaseModel):
+    width: int
+    height: int
+
+
+class Timing(BaseModel):
+    decode: float = Field(description="image (and depth) decoding and letterboxing, ms")
+    text: float = Field(description="text embeddings (cache or encoder), ms")
+    model: float = Field(description="image encoder + grasp decoder, ms")
+    postprocess: float = Field(description="calibration, mapping, gripper limits, NMS, poses, ms")
+    total: float = Field(description="whole request inside the service, ms")
+
+
+class GraspResponse(PromptAnswer):
+    """The answer to a single `prompt`."""
+
+    request_id: str
+    model: ModelRef
+    image: ImageSize
+    presence_threshold: float
+    timing_ms: Timing
+
+
+class MultiGraspResponse(BaseModel):
+    """The answer to `prompts` (or repeated `prompt` fields): one entry per prompt, in order."""
+
+    request_id: str
+    model: ModelRef
+    image: ImageSize
+    presence_threshold: float
+    results: list[PromptAnswer]
+    timing_ms: Timing
