@@ -263,53 +263,36 @@ async def run_overload(
 
 def direct_model_times(model_dir: Path, repeats: int = 30) -> dict[str, float]:
     """Median onnxruntime run of image_encoder + grasp_decoder (batch 1) at the service's
-    default thread count, and the text stage cached / uncached through maskgrasp.runtime."""
-    import onnxruntime as ort
+    default thread count, and the text stage through maskgrasp.runtime: a new prompt (tokenize
+    + text encoder + pad) and a cached one (the service's embedding cache + pad)."""
+    from maskgrasp.runtime import GraspRuntime
+    from service.settings import Settings
+    from service.text_cache import TextEmbeddingCache, normalise_prompt
 
-    from maskgrasp import runtime
+    threads = Settings.model_validate({}).resolved_intra_op_threads()  # env applies too
+    runtime = GraspRuntime(model_dir, intra_op_threads=threads)
+    model_input, _ = runtime.preprocess(Image.open(io.BytesIO(make_test_image())))
+    tokens, mask = runtime.pad_text(runtime.encode_text([CACHED_PROMPT]))
+    prompt_numbers = iter(range(10**9))
+    cache = TextEmbeddingCache(16)
+    cache.put(normalise_prompt(CACHED_PROMPT), runtime.encode_text([CACHED_PROMPT])[0])
 
-    card = json.loads((model_dir / "card.json").read_text())
-    threads = (
-        runtime.default_intra_op_threads() if hasattr(runtime, "default_intra_op_threads") else 2
-    )
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = threads
-    encoder = ort.InferenceSession(
-        str(model_dir / "image_encoder.onnx"), options, providers=["CPUExecutionProvider"]
-    )
-    decoder = ort.InferenceSession(
-        str(model_dir / "grasp_decoder.onnx"), options, providers=["CPUExecutionProvider"]
-    )
-    size = (
-        int(card["input_size"])
-        if not isinstance(card["input_size"], list)
-        else int(card["input_size"][0])
-    )
-    image = np.random.default_rng(0).standard_normal((1, 3, size, size)).astype(np.float32)
-    text = runtime.TextStage(model_dir) if hasattr(runtime, "TextStage") else None
-    dim = int(card["text"]["dim"])
-    tokens, mask = np.zeros((1, 8, dim), np.float32), np.ones((1, 8), np.float32)
+    def cached_text() -> None:
+        embedding = cache.get(normalise_prompt(CACHED_PROMPT))
+        assert embedding is not None
+        runtime.pad_text([embedding])
 
-    def grasp_network() -> None:
-        features = dict(
-            zip(
-                [o.name for o in encoder.get_outputs()],
-                encoder.run(None, {"image": image}),
-                strict=True,
-            )
-        )
-        feeds = {i.name: features[i.name] for i in decoder.get_inputs() if i.name in features}
-        decoder.run(None, {**feeds, "text_tokens": tokens, "text_mask": mask})
-
-    result = {"threads": float(threads), "model_ms": median_ms(grasp_network, repeats)}
-    if text is not None:
-        counter = iter(range(10**9))
-        result["text_uncached_ms"] = median_ms(
-            lambda: text.encode([unique_prompt(next(counter), 7)]), repeats
-        )
-        text.encode([CACHED_PROMPT])
-        result["text_cached_ms"] = median_ms(lambda: text.encode([CACHED_PROMPT]), repeats)
-    return result
+    return {
+        "intra_op_threads": float(threads),
+        "model_ms": median_ms(
+            lambda: runtime.run_grasp_network(model_input, tokens, mask), repeats
+        ),
+        "text_uncached_ms": median_ms(
+            lambda: runtime.pad_text(runtime.encode_text([unique_prompt(next(prompt_numbers), 7)])),
+            repeats,
+        ),
+        "text_cached_ms": median_ms(cached_text, repeats),
+    }
 
 
 def median_ms(function: Callable[[], Any], repeats: int) -> float:

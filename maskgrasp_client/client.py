@@ -15,7 +15,6 @@ from __future__ import annotations
 import asyncio
 import base64
 import io
-import json
 import random
 import time
 from collections.abc import Mapping, Sequence
@@ -64,7 +63,7 @@ class PreparedRequest:
     """What `POST /grasp` sends: either `json` or `data` + `files` (multipart)."""
 
     json: dict[str, Any] | None = None
-    data: dict[str, str] | None = None
+    data: dict[str, Any] | None = None
     files: list[tuple[str, tuple[str, bytes, str]]] | None = None
 
 
@@ -110,11 +109,16 @@ def prepare_grasp_request(
     intrinsics: Intrinsics | None = None,
     max_opening_px: float | None = None,
     min_jaw_px: float | None = None,
+    max_opening_m: float | None = None,
     encoding: Encoding = "auto",
     image_format: str = "PNG",
 ) -> PreparedRequest:
-    """Build the body of `POST /grasp`. `auto` sends multipart for one prompt without depth
-    (no base64 overhead) and JSON otherwise."""
+    """Build the body of `POST /grasp`. `auto` sends multipart (no base64 overhead) unless
+    a depth image goes along. A list of prompts, even of one, gets the multi-prompt answer.
+
+    `intrinsics` is `{"fx", "fy", "cx", "cy"[, "depth_scale"]}` or `(fx, fy, cx, cy)`, in
+    original-image pixels; `depth` an aligned depth image (array in metres or a 16-bit PNG).
+    """
     image_bytes, image_name, image_type = encode_image(image, image_format)
     prompts = [prompt] if isinstance(prompt, str) else list(prompt)
     if not prompts:
@@ -123,15 +127,16 @@ def prepare_grasp_request(
         "top_k": top_k,
         "max_opening_px": max_opening_px,
         "min_jaw_px": min_jaw_px,
-        "intrinsics": _intrinsics_dict(intrinsics) if intrinsics is not None else None,
+        "max_opening_m": max_opening_m,
+        **(_intrinsics_dict(intrinsics) if intrinsics is not None else {}),
     }
     options = {key: value for key, value in options.items() if value is not None}
     if encoding == "auto":
-        encoding = "multipart" if len(prompts) == 1 and depth is None else "json"
+        encoding = "multipart" if depth is None else "json"
     if encoding == "json":
         body: dict[str, Any] = {"image": base64.b64encode(image_bytes).decode("ascii")}
-        if len(prompts) == 1 and isinstance(prompt, str):
-            body["prompt"] = prompts[0]
+        if isinstance(prompt, str):
+            body["prompt"] = prompt
         else:
             body["prompts"] = prompts
         if depth is not None:
@@ -140,15 +145,9 @@ def prepare_grasp_request(
     files = [("image", (image_name, image_bytes, image_type))]
     if depth is not None:
         files.append(("depth", ("depth.png", encode_depth(depth)[0], "image/png")))
-    data = {
-        key: json.dumps(value) if isinstance(value, dict) else str(value)
-        for key, value in options.items()
-    }
-    if len(prompts) != 1:
-        # Form fields cannot repeat through httpx's dict; several prompts go as a JSON list.
-        data["prompts"] = json.dumps(prompts)
-    else:
-        data["prompt"] = prompts[0]
+    data: dict[str, Any] = {key: str(value) for key, value in options.items()}
+    # Repeated `prompt` fields ask for the multi-prompt answer, one entry per prompt.
+    data["prompt"] = prompt if isinstance(prompt, str) else prompts
     return PreparedRequest(data=data, files=files)
 
 

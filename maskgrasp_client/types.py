@@ -19,35 +19,28 @@ class Point:
 
 @dataclass(frozen=True)
 class Pose:
-    """A grasp lifted to 3-D with the depth map and the camera intrinsics (camera frame, metres)."""
+    """A grasp lifted to 3-D with the depth image and the camera intrinsics: position in metres
+    in the camera optical frame (x right, y down, z forward), orientation quaternion (x, y, z, w),
+    gripper opening and jaw size in metres."""
 
     position: tuple[float, float, float]
-    quaternion: tuple[float, float, float, float] | None
-    approach: tuple[float, float, float] | None
-    width_m: float | None
-    depth_m: float | None
-    raw: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    orientation: tuple[float, float, float, float]
+    opening_m: float
+    jaw_m: float
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> Pose:
-        position = data.get("position") or [
-            data.get("x", 0.0),
-            data.get("y", 0.0),
-            data.get("z", 0.0),
-        ]
-        if isinstance(position, dict):
-            position = [position.get("x", 0.0), position.get("y", 0.0), position.get("z", 0.0)]
-        quaternion = data.get("quaternion") or data.get("orientation")
-        if isinstance(quaternion, dict):
-            quaternion = [quaternion.get(k, 0.0) for k in ("x", "y", "z", "w")]
-        approach = data.get("approach")
+        position, orientation = data["position"], data["orientation"]
         return cls(
-            position=tuple(float(v) for v in position),  # type: ignore[arg-type]
-            quaternion=tuple(float(v) for v in quaternion) if quaternion else None,  # type: ignore[arg-type]
-            approach=tuple(float(v) for v in approach) if approach else None,  # type: ignore[arg-type]
-            width_m=_optional_float(data.get("width_m")),
-            depth_m=_optional_float(data.get("depth_m", data.get("depth"))),
-            raw=data,
+            position=(float(position["x"]), float(position["y"]), float(position["z"])),
+            orientation=(
+                float(orientation["x"]),
+                float(orientation["y"]),
+                float(orientation["z"]),
+                float(orientation["w"]),
+            ),
+            opening_m=float(data["opening_m"]),
+            jaw_m=float(data["jaw_m"]),
         )
 
 
@@ -65,6 +58,7 @@ class Grasp:
     angle_rad: float
     corners: tuple[tuple[float, float], ...]
     pose: Pose | None = None
+    pose_status: str | None = None
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> Grasp:
@@ -80,6 +74,7 @@ class Grasp:
             angle_rad=float(data["angle_rad"]),
             corners=tuple((float(c[0]), float(c[1])) for c in data.get("corners", [])),
             pose=Pose.from_json(pose) if isinstance(pose, dict) else None,
+            pose_status=data.get("pose_status"),
         )
 
     def as_array(self) -> list[float]:
@@ -96,6 +91,8 @@ class PromptResult:
     presence: float
     grasps: tuple[Grasp, ...]
     text_cached: bool | None = None
+    dropped_by_gripper_limits: int = 0
+    candidates: int = 0
 
     @classmethod
     def from_json(cls, data: dict[str, Any], prompt: str = "") -> PromptResult:
@@ -105,6 +102,8 @@ class PromptResult:
             presence=float(data.get("presence", 0.0)),
             grasps=tuple(Grasp.from_json(g) for g in data.get("grasps", [])),
             text_cached=data.get("text_cached"),
+            dropped_by_gripper_limits=int(data.get("dropped_by_gripper_limits", 0)),
+            candidates=int(data.get("candidates", 0)),
         )
 
 
@@ -115,11 +114,13 @@ class GraspResult:
 
     request_id: str
     model: str
+    model_version: str
     image_width: int
     image_height: int
+    presence_threshold: float
     results: tuple[PromptResult, ...]
     timing_ms: dict[str, float]
-    text_cached: bool | None
+    multi_prompt: bool
     raw: dict[str, Any] = field(compare=False, repr=False)
 
     @property
@@ -135,28 +136,33 @@ class GraspResult:
         return self.results[0].grasps
 
     @property
+    def text_cached(self) -> bool | None:
+        return self.results[0].text_cached
+
+    @property
     def best(self) -> Grasp | None:
         return self.grasps[0] if self.grasps else None
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> GraspResult:
-        width, height = _image_size(data)
-        if isinstance(data.get("results"), list):
+        image = data["image"]
+        multi_prompt = isinstance(data.get("results"), list)
+        if multi_prompt:
             results = tuple(PromptResult.from_json(r) for r in data["results"])
         else:
             results = (PromptResult.from_json(data),)
-        model = data.get("model", "")
-        if isinstance(model, dict):
-            model = f"{model.get('name', '')}:{model.get('version', '')}".strip(":")
+        model = data.get("model") or {}
         timing = {str(k): float(v) for k, v in (data.get("timing_ms") or {}).items()}
         return cls(
             request_id=str(data.get("request_id", "")),
-            model=str(model),
-            image_width=width,
-            image_height=height,
+            model=str(model.get("name", "")),
+            model_version=str(model.get("version", "")),
+            image_width=int(image["width"]),
+            image_height=int(image["height"]),
+            presence_threshold=float(data.get("presence_threshold", 0.5)),
             results=results,
             timing_ms=timing,
-            text_cached=data.get("text_cached"),
+            multi_prompt=multi_prompt,
             raw=data,
         )
 
@@ -185,16 +191,3 @@ class GraspError(Exception):
         self.request_id = request_id
         self.retry_after = retry_after
         self.body = body
-
-
-def _optional_float(value: Any) -> float | None:
-    return None if value is None else float(value)
-
-
-def _image_size(data: dict[str, Any]) -> tuple[int, int]:
-    image = data.get("image")
-    if isinstance(image, dict):
-        return int(image.get("width", 0)), int(image.get("height", 0))
-    return int(data.get("image_width", data.get("width", 0))), int(
-        data.get("image_height", data.get("height", 0))
-    )
