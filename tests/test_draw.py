@@ -1,16 +1,22 @@
-"""Tests of service.draw: where the rectangles, jaws, ranks and the attention heat land.
+"""Tests of service.draw and of ``POST /grasp/visualize``, which serves its pictures.
 
-Checks pixels of real rendered images (and their PNG round trip). Run with
+Checks pixels of real rendered images (and their PNG round trip), then the route on a real
+uvicorn server with the tiny exported model of tests/conftest.py. Run with
 ``pytest tests/test_draw.py``.
 """
 
 from __future__ import annotations
 
+import base64
 import io
 import math
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
 
 import numpy as np
-from PIL import Image
+import pytest
+from PIL import Image, ImageDraw
 
 from maskgrasp.geometry import Letterbox, corners
 from service.draw import (
@@ -25,6 +31,7 @@ from service.draw import (
     overlay_attention,
     to_png,
 )
+from tests.conftest import LiveServer, start_server
 
 GREY = (128, 128, 128)
 
@@ -140,3 +147,101 @@ def test_png_round_trip_with_caption() -> None:
     assert decoded.format == "PNG" and decoded.size == (120, 90)
     assert np.array_equal(np.asarray(decoded.convert("RGB")), np.asarray(drawn))
     assert (np.asarray(drawn)[2:10, 2:40].sum(axis=-1) == 0).any()  # caption bar
+
+
+# --- POST /grasp/visualize on a real server --------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def visualize_server(
+    tiny_model_dir: Path, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[LiveServer]:
+    # Presence threshold 0 so that the random tiny model always offers grasps to draw.
+    with start_server(
+        tiny_model_dir,
+        env={"MASKGRASP_PRESENCE_THRESHOLD": "0"},
+        log_dir=tmp_path_factory.mktemp("visualize_logs"),
+    ) as server:
+        yield server
+
+
+def _scene_png() -> bytes:
+    image = Image.new("RGB", (240, 180), (190, 170, 140))
+    ImageDraw.Draw(image).ellipse((40, 40, 120, 120), fill=(200, 30, 30))
+    return to_png(image)
+
+
+def _multipart(png: bytes, **fields: str) -> dict[str, Any]:
+    return {"files": {"image": ("scene.png", png, "image/png")}, "data": fields}
+
+
+def test_visualize_draws_the_grasps_that_grasp_returns(visualize_server: LiveServer) -> None:
+    png = _scene_png()
+    with visualize_server.client() as client:
+        answer = client.post("/grasp", **_multipart(png, prompt="the red ball", top_k="3"))
+        picture = client.post(
+            "/grasp/visualize", **_multipart(png, prompt="the red ball", top_k="3")
+        )
+    assert answer.status_code == 200 and picture.status_code == 200, picture.text
+    assert picture.headers["content-type"] == "image/png"
+    grasps = answer.json()["grasps"]
+    assert len(grasps) >= 1 and picture.headers["x-grasp-count"] == str(len(grasps))
+    drawn = Image.open(io.BytesIO(picture.content)).convert("RGB")
+    assert drawn.size == (240, 180)
+    box = np.array(grasps[0]["corners"])
+    jaw_midpoints = [(box[1] + box[2]) / 2, (box[3] + box[0]) / 2]
+    visible = [point for point in jaw_midpoints if 1 <= point[0] < 239 and 1 <= point[1] < 179]
+    assert visible, f"rank 1's jaws are both outside the picture: {box.tolist()}"
+    for midpoint in visible:
+        assert BEST_JAW in _colours_near(drawn, midpoint)
+
+
+def test_visualize_attention_overlays_a_heat_map(visualize_server: LiveServer) -> None:
+    png = _scene_png()
+    original = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(np.int64)
+    with visualize_server.client() as client:
+        plain = client.post("/grasp/visualize", **_multipart(png, prompt="the red ball"))
+        by_query = client.post(
+            "/grasp/visualize?attention=true", **_multipart(png, prompt="the red ball")
+        )
+        by_field = client.post(
+            "/grasp/visualize", **_multipart(png, prompt="the red ball", attention="true")
+        )
+    for response in (plain, by_query, by_field):
+        assert response.status_code == 200, response.text
+    plain_pixels = np.asarray(Image.open(io.BytesIO(plain.content)).convert("RGB"))
+    heat_pixels = np.asarray(Image.open(io.BytesIO(by_query.content)).convert("RGB"))
+    assert by_query.content == by_field.content
+    # Away from the caption and rectangles the plain picture is the photo itself; the heat map
+    # tints most of the image.
+    unchanged_plain = (plain_pixels.astype(np.int64) == original).all(axis=-1)
+    changed_heat = (heat_pixels.astype(np.int64) != original).any(axis=-1)
+    assert unchanged_plain.mean() > 0.5
+    assert changed_heat[unchanged_plain].mean() > 0.9
+
+
+def test_visualize_accepts_json_and_refuses_bad_options(visualize_server: LiveServer) -> None:
+    png = _scene_png()
+    body = {"image": base64.b64encode(png).decode("ascii"), "prompt": "the red ball"}
+    with visualize_server.client() as client:
+        json_picture = client.post("/grasp/visualize", json=body)
+        several = client.post(
+            "/grasp/visualize", json={**body, "prompt": None, "prompts": ["a", "b"]}
+        )
+        bad_flag = client.post("/grasp/visualize", **_multipart(png, prompt="x", attention="maybe"))
+        bad_query = client.post("/grasp/visualize?attention=perhaps", json=body)
+        no_prompt = client.post("/grasp/visualize", **_multipart(png))
+    assert json_picture.status_code == 200 and json_picture.content.startswith(b"\x89PNG")
+    for response in (several, bad_flag, bad_query, no_prompt):
+        assert response.status_code == 422, response.text
+        assert set(response.json()["error"]) == {"code", "message"}
+
+
+def test_visualize_is_documented_as_png(visualize_server: LiveServer) -> None:
+    with visualize_server.client() as client:
+        spec = client.get("/openapi.json").json()
+    operation = spec["paths"]["/grasp/visualize"]["post"]
+    assert "image/png" in operation["responses"]["200"]["content"]
+    form = operation["requestBody"]["content"]["multipart/form-data"]["schema"]
+    assert {"image", "prompt", "attention", "depth"} <= set(form["properties"])
+    assert {"413", "415", "422", "503"} <= set(operation["responses"])
