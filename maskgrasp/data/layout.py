@@ -228,8 +228,8 @@ def index_folder(root: Path, strict: bool = True) -> FolderIndex:
             path = root / folder / f"{stem}.pkl"
             try:
                 scene, obj, part = split_stem(stem)
-                names = index.object_names.get(scene)
-                if names is None or obj >= len(names):
+                known_names = index.object_names.get(scene)
+                if known_names is None or obj >= len(known_names):
                     raise DataError(f"{path}: object {obj} is not in scene {scene}'s description")
                 if (kind == "part") != (part is not None):
                     raise DataError(f"{path}: {folder} names need {'a' if part else 'no'} part")
@@ -238,7 +238,9 @@ def index_folder(root: Path, strict: bool = True) -> FolderIndex:
                 fail(error)
                 continue
             instructed.add((scene, obj))
-            by_scene[scene].append(SampleRecord(stem, scene, text, names[obj], obj, part, kind))
+            by_scene[scene].append(
+                SampleRecord(stem, scene, text, known_names[obj], obj, part, kind)
+            )
     if not has_object_instructions:
         for scene, names in index.object_names.items():
             for obj, name in enumerate(names):

@@ -154,8 +154,8 @@ def composite_objects(
         crop = layer["mask"][ys.start - y0 - shift_y : ys.stop - y0 - shift_y,
                              xs.start - x0 - shift_x : xs.stop - x0 - shift_x]  # fmt: skip
         shadow[ys, xs] = np.maximum(shadow[ys, xs], crop)
-    shadow = cv2.GaussianBlur(shadow, (0, 0), 3.0)
-    image = table * (1 - 0.35 * shadow[..., None])
+    soft_shadow = cv2.GaussianBlur(shadow, (0, 0), 3.0)
+    image = table * (1 - 0.35 * soft_shadow[..., None])
     for slot, (layer, tones) in enumerate(zip(layers, object_tones, strict=True), start=1):
         y0, y1, x0, x1 = layer["box"]
         colour = _paint(rng, layer, tones)

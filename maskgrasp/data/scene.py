@@ -96,7 +96,9 @@ def _choose_categories(rng: np.random.Generator, split: str) -> list[str]:
         pool = categories_for(split)
         targets = [str(rng.choice(pool))]
     chosen = [str(name) for name in targets]
-    if count >= 3 and rng.random() < DUPLICATE_PROBABILITY or count == 2 and rng.random() < 0.6:
+    # In unseen scenes a twin may not take the last place, which belongs to a Seen distractor.
+    room = count - len(chosen) - (1 if split == "unseen" else 0)
+    if room >= 2 and rng.random() < DUPLICATE_PROBABILITY or room == 1 and rng.random() < 0.6:
         chosen.append(str(rng.choice(chosen)))
     while len(chosen) < count:
         look_alikes = [
@@ -120,7 +122,8 @@ def _instance_colours(rng: np.random.Generator, category: str) -> tuple[str, dic
     jitter = rng.uniform(-15, 15) + rng.uniform(-6, 6, size=3)
 
     def jittered(rgb: tuple[int, int, int]) -> tuple[float, float, float]:
-        return tuple(float(np.clip(c + j, 0, 255)) for c, j in zip(rgb, jitter, strict=True))
+        red, green, blue = (float(np.clip(c + j, 0, 255)) for c, j in zip(rgb, jitter, strict=True))
+        return red, green, blue
 
     tones = {name: jittered(rgb) for name, rgb in TONES.items()}
     tones["main"] = jittered(COLOURS[main])
@@ -248,11 +251,24 @@ def _target_phrases(
     return phrases
 
 
+def _composition_ok(split: str, categories: list[str]) -> bool:
+    """Placement can drop objects; an unseen scene must keep a target and a Seen distractor."""
+    if not categories:
+        return False
+    if split != "unseen":
+        return True
+    unseen = sum(name in UNSEEN_CATEGORIES for name in categories)
+    return 0 < unseen < len(categories)
+
+
 def generate_scene(seed: int, split: str, index: int, size: int = IMAGE_SIZE) -> Scene:
     """Render scene `index` of the (seed, split) stream; same arguments → identical arrays."""
     rng = np.random.default_rng([seed, SPLIT_CODES[split], index])
-    names = _choose_categories(rng, split)
-    placed, layers, id_map, part_map = _place_objects(rng, names, size)
+    for _ in range(10):
+        names = _choose_categories(rng, split)
+        placed, layers, id_map, part_map = _place_objects(rng, names, size)
+        if _composition_ok(split, [p.model.category for p in placed]):
+            break
     table_name, table = background(rng, size)
     object_tones = [_instance_colours(rng, p.model.category) for p in placed]
     image = composite_objects(rng, table, layers, [tones for _, tones in object_tones], id_map)

@@ -118,7 +118,7 @@ def _random_success(
         if fact.object_mask is None or len(fact.target_grasps) == 0:
             continue
         gt_labels = to_grasp_anything(fact.target_grasps)
-        rows, cols = np.nonzero(fact.object_mask) if on_mask else (None, None)
+        rows, cols = np.nonzero(fact.object_mask)
         for _ in range(draws):
             if on_mask:
                 pick = rng.integers(len(rows))
