@@ -22,6 +22,7 @@ const promptInput = document.getElementById("prompt-input");
 const topKInput = document.getElementById("top-k-input");
 const attentionInput = document.getElementById("attention-input");
 const depthInput = document.getElementById("depth-input");
+const apiKeyInput = document.getElementById("api-key-input");
 const submitButton = document.getElementById("submit-button");
 const statusLine = document.getElementById("status");
 const errorBox = document.getElementById("error");
@@ -180,6 +181,12 @@ function buildForm() {
   return data;
 }
 
+// Kept in the page only (never stored): sent as X-API-Key when the service is configured with one.
+function requestHeaders() {
+  const key = apiKeyInput.value.trim();
+  return key ? { "X-API-Key": key } : {};
+}
+
 async function errorMessage(response) {
   try {
     const body = await response.json();
@@ -193,7 +200,11 @@ async function errorMessage(response) {
 async function fetchAttention() {
   const data = buildForm();
   data.append("attention", "true");
-  const response = await fetch("grasp/visualize", { method: "POST", body: data });
+  const response = await fetch("grasp/visualize", {
+    method: "POST",
+    body: data,
+    headers: requestHeaders(),
+  });
   if (!response.ok) throw new Error(`attention picture: ${await errorMessage(response)}`);
   const picture = await response.blob();
   if (attentionImage.src) URL.revokeObjectURL(attentionImage.src);
@@ -209,7 +220,11 @@ async function submit(event) {
   statusLine.textContent = "Detecting…";
   const started = performance.now();
   try {
-    const response = await fetch("grasp", { method: "POST", body: buildForm() });
+    const response = await fetch("grasp", {
+      method: "POST",
+      body: buildForm(),
+      headers: requestHeaders(),
+    });
     if (!response.ok) {
       const message = await errorMessage(response);
       jsonOutput.textContent = message;
