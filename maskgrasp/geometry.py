@@ -8,7 +8,10 @@ The grasp convention
 A grasp is a rotated rectangle stored as a float array ``(x, y, w, h, angle_rad)``:
 
 * ``x`` is the column and ``y`` the row of the rectangle's centre, in pixels of the image the
-  grasp refers to; the origin is the top-left corner and the y axis points down.
+  grasp refers to; the origin is the top-left corner and the y axis points down. Coordinates
+  are continuous: pixel (column i, row j) covers [i, i+1) × [j, j+1), so the centre of the
+  top-left pixel is (0.5, 0.5) (camera intrinsics put pixel centres at integers, hence the
+  half-pixel shift in service/pose.py).
 * ``w`` is the *opening*: the distance between the two fingers, measured along the gripper's
   closing axis. ``h`` is the *jaw size*: the extent of each finger, perpendicular to it.
   Both are in pixels.
