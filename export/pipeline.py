@@ -122,6 +122,45 @@ def _tokenised_prompts(tokenizer_dir: Path, names: list[str]) -> dict[str, np.nd
     return arrays
 
 
+@dataclass
+class GraspGraphs:
+    feature_names: list[str]
+    output_keys: list[str]
+    parity: dict[str, Any]
+
+
+def export_grasp_graphs(
+    model: nn.Module, folder: Path, input_size: int, text_dim: int, seed: int = 0
+) -> GraspGraphs:
+    """image_encoder.onnx + grasp_decoder.onnx into `folder`, parity-checked (ParityError)."""
+    generator = torch.Generator().manual_seed(seed)
+    example_image = torch.randn(2, 3, input_size, input_size, generator=generator)
+    example_tokens = torch.randn(2, 8, text_dim, generator=generator)
+    example_mask = _example_text_mask(2, 8)
+    with torch.inference_mode():
+        example_features = model.encode_image(example_image)
+        feature_names = sorted(example_features)
+        output_keys = graphs.decoder_output_keys(
+            model.decode(example_features, example_tokens, example_mask)
+        )
+    # Tensors made under inference_mode cannot be traced; plain copies can.
+    example_features = {name: value.clone() for name, value in example_features.items()}
+    graphs.export_image_encoder(model, feature_names, example_image, folder / "image_encoder.onnx")
+    graphs.export_grasp_decoder(
+        model,
+        feature_names,
+        output_keys,
+        example_features,
+        example_tokens,
+        example_mask,
+        folder / "grasp_decoder.onnx",
+    )
+    report = parity.check_grasp_network(
+        model, folder, feature_names, output_keys, input_size, text_dim, seed + 1
+    )
+    return GraspGraphs(feature_names, output_keys, report)
+
+
 def export_model_folder(
     model: nn.Module, text_encoder_dir: Path, out_dir: Path, options: ExportOptions
 ) -> dict[str, Any]:
@@ -135,37 +174,15 @@ def export_model_folder(
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".export-", dir=out_dir.parent))
     try:
-        example_image = torch.randn(2, 3, input_size, input_size, generator=generator)
-        example_tokens = torch.randn(2, 8, text_dim, generator=generator)
-        example_mask = _example_text_mask(2, 8)
-        with torch.inference_mode():
-            example_features = model.encode_image(example_image)
-            feature_names = sorted(example_features)
-            output_keys = graphs.decoder_output_keys(
-                model.decode(example_features, example_tokens, example_mask)
-            )
-        example_features = {name: value.clone() for name, value in example_features.items()}
-        graphs.export_image_encoder(
-            model, feature_names, example_image, staging / "image_encoder.onnx"
-        )
-        graphs.export_grasp_decoder(
-            model,
-            feature_names,
-            output_keys,
-            example_features,
-            example_tokens,
-            example_mask,
-            staging / "grasp_decoder.onnx",
-        )
+        grasp_graphs = export_grasp_graphs(model, staging, input_size, text_dim, options.seed)
+        feature_names, output_keys = grasp_graphs.feature_names, grasp_graphs.output_keys
+        grasp_report = grasp_graphs.parity
         text_inputs = _example_text_inputs(2, 9, vocab_size, uses_token_types, generator)
         text_input_names = graphs.export_text_encoder(
             transformer, uses_token_types, text_inputs, staging / "text_encoder.onnx"
         )
         _copy_tokenizer(text_encoder_dir, staging / "tokenizer", options.max_tokens)
 
-        grasp_report = parity.check_grasp_network(
-            model, staging, feature_names, output_keys, input_size, text_dim, options.seed + 1
-        )
         text_report = parity.check_text_encoder(
             transformer,
             staging / "text_encoder.onnx",

@@ -1,0 +1,190 @@
+"""Export tests: folder layout and card, onnxruntime-vs-PyTorch parity, int8 text encoder,
+refusal on a parity failure, and the command line on every registered model.
+
+    python -m pytest -q tests/test_export.py
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+from conftest import build_tiny_grasp_model
+from tokenizers import Tokenizer
+
+from export.__main__ import main as export_main
+from export.parity import ParityError
+from export.pipeline import ExportOptions, export_model_folder, load_text_transformer
+
+PROMPTS = ["pick up the red mug by its handle", "give me the banana", "the knife"]
+
+
+def _session(path: Path) -> ort.InferenceSession:
+    return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+
+
+def test_folder_holds_the_contract_files_and_card(tiny_model_dir: Path) -> None:
+    card = json.loads((tiny_model_dir / "card.json").read_text())
+    for name in ("image_encoder.onnx", "grasp_decoder.onnx", "text_encoder.onnx"):
+        assert (tiny_model_dir / name).is_file()
+    assert (tiny_model_dir / "tokenizer" / "tokenizer.json").is_file()
+    assert card["name"] == "tiny" and card["interim"] is True and card["input_size"] == 64
+    assert card["outputs"]["grasp_decoder"] == ["rects", "scores", "presence", "attention"]
+    assert card["text"]["dim"] == 32 and card["text"]["precision"] == "fp32"
+    for component in ("image_encoder", "grasp_decoder", "grasp_network", "text_encoder"):
+        counts = card["params"][component]
+        assert counts["total"] == counts["trainable"] + counts["frozen"]
+    model = build_tiny_grasp_model()
+    assert card["params"]["grasp_network"]["total"] == sum(p.numel() for p in model.parameters())
+    # The rect head runs inside encode_image, the text projection only inside decode.
+    assert card["params"]["grasp_decoder"]["total"] == sum(
+        p.numel() for p in [*model.text_projection.parameters(), *model.presence_head.parameters()]
+    )
+    assert isinstance(card["opset"], int) and card["opset"] >= 18
+    assert card["versions"]["torch"] == torch.__version__
+    assert card["versions"]["onnxruntime"] == ort.__version__
+    listed = set(card["files"])
+    on_disk = {
+        p.relative_to(tiny_model_dir).as_posix()
+        for p in tiny_model_dir.rglob("*")
+        if p.is_file() and p.name != "card.json"
+    }
+    assert listed == on_disk
+    for relative, entry in card["files"].items():
+        digest = hashlib.sha256((tiny_model_dir / relative).read_bytes()).hexdigest()
+        assert digest == entry["sha256"], relative
+
+
+def test_onnxruntime_matches_pytorch_on_new_inputs(tiny_model_dir: Path) -> None:
+    model = build_tiny_grasp_model()
+    card = json.loads((tiny_model_dir / "card.json").read_text())
+    generator = torch.Generator().manual_seed(1234)
+    image = torch.randn(4, 3, 64, 64, generator=generator)
+    tokens = torch.randn(4, 7, 32, generator=generator)
+    mask = torch.ones(4, 7)
+    mask[1, 3:] = 0
+    with torch.inference_mode():
+        expected = model.decode(model.encode_image(image), tokens, mask)
+    encoder = _session(tiny_model_dir / "image_encoder.onnx")
+    decoder = _session(tiny_model_dir / "grasp_decoder.onnx")
+    feature_names = card["outputs"]["image_encoder"]
+    features = encoder.run(feature_names, {"image": image.numpy()})
+    inputs = dict(zip(feature_names, features, strict=True))
+    inputs.update(text_tokens=tokens.numpy(), text_mask=mask.numpy())
+    rects, scores, presence, attention = decoder.run(
+        ["rects", "scores", "presence", "attention"], inputs
+    )
+    assert np.abs(rects - expected["pred_rects"].numpy()).max() <= 1e-4
+    assert np.abs(scores - expected["pred_scores"].numpy()).max() <= 1e-4
+    assert np.abs(presence - expected["pred_presence"].numpy()).max() <= 1e-4
+    assert np.abs(attention - expected["pred_attention"].numpy()).max() <= 1e-4
+    np.testing.assert_array_equal(
+        np.argsort(-scores, axis=1), np.argsort(-expected["pred_scores"].numpy(), axis=1)
+    )
+    assert card["parity"]["grasp_network"]["same_ranking"] is True
+    assert max(card["parity"]["grasp_network"]["max_abs_diff"].values()) <= 1e-4
+
+
+def test_text_encoder_matches_transformers_on_prompts(
+    tiny_model_dir: Path, tiny_text_encoder_dir: Path
+) -> None:
+    transformer, _, _ = load_text_transformer(tiny_text_encoder_dir)
+    tokenizer = Tokenizer.from_file(str(tiny_model_dir / "tokenizer" / "tokenizer.json"))
+    encodings = tokenizer.encode_batch(PROMPTS)
+    length = max(len(e.ids) for e in encodings)
+    ids = np.zeros((len(PROMPTS), length), np.int64)
+    attention_mask = np.zeros_like(ids)
+    for row, encoding in enumerate(encodings):
+        ids[row, : len(encoding.ids)] = encoding.ids
+        attention_mask[row, : len(encoding.ids)] = 1
+    token_types = np.zeros_like(ids)
+    produced = _session(tiny_model_dir / "text_encoder.onnx").run(
+        None, {"input_ids": ids, "attention_mask": attention_mask, "token_type_ids": token_types}
+    )[0]
+    with torch.inference_mode():
+        expected = transformer(
+            input_ids=torch.from_numpy(ids),
+            attention_mask=torch.from_numpy(attention_mask),
+            token_type_ids=torch.from_numpy(token_types),
+        ).last_hidden_state.numpy()
+    real = attention_mask.astype(bool)
+    assert np.abs(produced - expected).max(-1)[real].max() <= 1e-4
+
+
+def test_int8_text_encoder_is_smaller_and_recorded(
+    tmp_path: Path, tiny_text_encoder_dir: Path, tiny_model_dir: Path
+) -> None:
+    options = ExportOptions(name="tiny-int8", quantize_text="int8")
+    card = export_model_folder(
+        build_tiny_grasp_model(), tiny_text_encoder_dir, tmp_path / "int8", options
+    )
+    fp32_bytes = (tiny_model_dir / "text_encoder.onnx").stat().st_size
+    int8_bytes = (tmp_path / "int8" / "text_encoder.onnx").stat().st_size
+    assert int8_bytes < fp32_bytes / 2
+    assert card["text"]["precision"] == "int8"
+    deviation = card["text"]["int8_deviation"]
+    assert 0 < deviation["max_abs_diff_vs_fp32"] < 1.0
+    assert deviation["min_cosine_vs_fp32"] > 0.9
+    assert not (tmp_path / "int8" / "text_encoder.int8.onnx").exists()
+
+
+def test_parity_failure_writes_no_card(tmp_path: Path, tiny_text_encoder_dir: Path) -> None:
+    model = build_tiny_grasp_model()
+    original_decode = model.decode
+
+    def noisy_decode(features, tokens, mask):  # type: ignore[no-untyped-def]
+        # Random noise is drawn anew by each runtime: onnxruntime cannot agree with torch.
+        outputs = dict(original_decode(features, tokens, mask))
+        outputs["pred_scores"] = outputs["pred_scores"] + torch.rand_like(outputs["pred_scores"])
+        return outputs
+
+    model.decode = noisy_decode  # type: ignore[method-assign]
+    with pytest.raises(ParityError):
+        export_model_folder(model, tiny_text_encoder_dir, tmp_path / "noisy", ExportOptions())
+    assert not (tmp_path / "noisy").exists()
+    assert not list(tmp_path.glob(".export-*"))
+
+
+def test_command_line_exports_every_registered_model(
+    tmp_path: Path, tiny_text_encoder_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from maskgrasp.model.registry import build_model, config_dict, registered_models
+
+    metrics = tmp_path / "metrics.json"
+    metrics.write_text(json.dumps({"seen": 0.1, "unseen": 0.2}))
+    calibration = tmp_path / "calibration.json"
+    calibration.write_text(json.dumps({"presence_threshold": 0.4, "score_temperature": 2.0}))
+    names = registered_models()
+    assert "maskgrasp" in names
+    for name in names:
+        small = {"text_dim": 32, "input_size": 96, "pretrained_backbone": False}
+        model = build_model(name, small)
+        checkpoint = tmp_path / f"{name}.pt"
+        torch.save(
+            {
+                "model_name": name,
+                "config": config_dict(model),
+                "state_dict": model.state_dict(),
+                "step": 7,
+                "text_encoder": {"name": "tiny", "path": str(tiny_text_encoder_dir)},
+            },
+            checkpoint,
+        )
+        out_dir = tmp_path / "models" / name
+        status = export_main(
+            ["--checkpoint", str(checkpoint), "--out", str(out_dir), "--interim"]
+            + ["--metrics", str(metrics), "--calibration", str(calibration)]
+        )
+        assert status == 0, f"{name}: {capsys.readouterr().err[-2000:]}"
+        card = json.loads((out_dir / "card.json").read_text())
+        assert card["architecture"] == name and card["name"] == name
+        assert card["metrics"] == {"seen": 0.1, "unseen": 0.2}
+        assert card["calibration"]["presence_threshold"] == 0.4
+        assert card["calibration"]["score_temperature"] == 2.0
+        assert card["training"]["step"] == 7 and card["interim"] is True
+        assert max(card["parity"]["grasp_network"]["max_abs_diff"].values()) <= 1e-4
