@@ -137,6 +137,11 @@ def raw_multipart(
     }
 
 
+def with_headers(arguments: dict[str, Any], headers: dict[str, str]) -> dict[str, Any]:
+    """Request arguments with extra headers merged into the ones they carry."""
+    return {**arguments, "headers": {**arguments.get("headers", {}), **headers}}
+
+
 def assert_error_shape(
     response: httpx.Response, status: int, code: str | None = None
 ) -> dict[str, Any]:
