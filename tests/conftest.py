@@ -32,6 +32,22 @@ import pytest
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MODEL_DIR = REPO_ROOT / "models" / "default"
 SERVER_START_TIMEOUT_S = 60.0
+# Installed as sitecustomize in server processes: `import torch` raises there, so every live
+# server proves that the service and the runtime never import torch.
+BLOCK_TORCH_SOURCE = """\
+import importlib.abc
+import sys
+
+
+class _NoTorch(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch" or name.startswith("torch."):
+            raise ImportError("torch is blocked in the service process")
+        return None
+
+
+sys.meta_path.insert(0, _NoTorch())
+"""
 
 
 def build_tiny_grasp_model(input_size: int = 64, text_dim: int = 32) -> Any:
@@ -196,12 +212,23 @@ def start_server(
     python_args: list[str] | None = None,
     wait_for: tuple[str, int] = ("/readyz", 200),
     log_dir: Path | None = None,
+    block_torch: bool = True,
 ) -> Iterator[LiveServer]:
-    """``python [python_args] -m service`` on a free loopback port; SIGTERM on exit."""
+    """``python [python_args] -m service`` on a free loopback port; SIGTERM on exit.
+
+    With `block_torch` (the default) the server runs with torch made unimportable.
+    """
     port = free_port()
+    folder = Path(log_dir or tempfile.mkdtemp(prefix="maskgrasp-server-"))
     environment = {**os.environ, "MASKGRASP_MODEL_DIR": str(model_dir), **(env or {})}
     environment.setdefault("MASKGRASP_INTRA_OP_THREADS", "1")
-    log_file = Path(log_dir or tempfile.mkdtemp(prefix="maskgrasp-server-")) / f"server-{port}.log"
+    if block_torch:
+        hook_dir = folder / f"no-torch-{port}"
+        hook_dir.mkdir(parents=True, exist_ok=True)
+        (hook_dir / "sitecustomize.py").write_text(BLOCK_TORCH_SOURCE)
+        paths = [str(hook_dir), environment.get("PYTHONPATH", "")]
+        environment["PYTHONPATH"] = os.pathsep.join(path for path in paths if path)
+    log_file = folder / f"server-{port}.log"
     with log_file.open("wb") as log_handle:
         process = subprocess.Popen(
             [sys.executable, *(python_args or []), "-m", "service"]
