@@ -52,6 +52,11 @@ def facts_from_folder(root: Path) -> tuple[list[int], list[PromptFacts], list[np
     all_grasps: list[np.ndarray] = []
     shape: tuple = (416, 416)
     facts: list[PromptFacts] = []
+    for scene in index.scenes:
+        for obj in range(len(index.object_names[scene])):
+            label = root / "grasp_label_positive" / f"{scene}_{obj}.pt"
+            if label.is_file():
+                all_grasps.append(read_grasp_labels(label))
     for record in index.samples:
         names = index.object_names[record.scene]
         if record.object_index is None:
@@ -65,7 +70,6 @@ def facts_from_folder(root: Path) -> tuple[list[int], list[PromptFacts], list[np
                 label = root / "grasp_label_positive" / f"{stem}.pt"
                 grasps.append(read_grasp_labels(label) if label.is_file() else np.zeros((0, 5)))
             cache = {record.scene: (masks, grasps)}  # samples come grouped by scene
-            all_grasps.extend(grasps)
             shape = masks[0].shape if masks else shape
         masks, grasps = cache[record.scene]
         if record.part is not None:
