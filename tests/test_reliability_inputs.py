@@ -557,6 +557,32 @@ def test_equivalent_encodings_give_the_same_grasps(
     np.testing.assert_allclose(grasp_rows(first), grasp_rows(second), atol=1e-4)
 
 
+CONNECTION_BREAKERS = {
+    "deeply_nested_json": lambda: raw_json("[" * 100_000 + "]" * 100_000),
+    "json_integer_5000_digits": lambda: raw_json('{"top_k": ' + "9" * 5000 + "}"),
+    "extreme_aspect_4000x20": lambda: multipart(encode(rgb_image(4000, 20), "PNG")),
+    "png_bomb": lambda: multipart(png_bomb()),
+}
+
+
+@pytest.mark.parametrize(
+    "arguments", list(CONNECTION_BREAKERS.values()), ids=list(CONNECTION_BREAKERS)
+)
+def test_keep_alive_connection_survives_any_answer(
+    server: LiveServer, arguments: Callable[[], dict[str, Any]]
+) -> None:
+    """Whatever the answer to a nasty request, the client's connection must stay usable: a
+    server that drops it after an unexpected error makes the *next* request fail."""
+    transport = httpx.HTTPTransport(retries=0)
+    with httpx.Client(base_url=server.base_url, transport=transport, timeout=30.0) as http:
+        first = http.post("/grasp", **arguments())
+        try:
+            follow_up: int | str = http.post("/grasp", **multipart(PNG)).status_code
+        except httpx.TransportError as error:
+            follow_up = repr(error)
+    assert (first.status_code < 500, follow_up) == (True, 200), first.text[:300]
+
+
 def test_server_still_answers_after_every_case(http: httpx.Client, server: LiveServer) -> None:
     response = http.post("/grasp", **multipart(JPEG, content_type="image/jpeg"))
     assert response.status_code == 200
