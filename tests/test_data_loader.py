@@ -219,7 +219,7 @@ def test_generated_folder_loads_with_augmentation_consistent(tmp_path: Path) -> 
         mask = item["gt_target_mask"].numpy()
         for x, y, *_ in item["gt_grasps"].numpy():
             total += 1
-            row, col = int(round(y)), int(round(x))
+            row, col = int(np.floor(y)), int(np.floor(x))  # continuous pixel coordinates
             on_mask += bool(mask[max(row - 1, 0) : row + 2, max(col - 1, 0) : col + 2].any())
     assert total > 10 and on_mask / total > 0.97
 

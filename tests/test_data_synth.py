@@ -68,8 +68,8 @@ def test_grasps_lie_on_their_object_or_part_and_have_sensible_sizes(split: str) 
             for grasps, mask in [(obj.grasps, obj.mask)] + [
                 (obj.part_grasps[part], obj.part_masks[part]) for part in obj.part_grasps
             ]:
-                rows = np.round(grasps[:, 1]).astype(int)
-                cols = np.round(grasps[:, 0]).astype(int)
+                rows = np.floor(grasps[:, 1]).astype(int)  # continuous pixel coordinates
+                cols = np.floor(grasps[:, 0]).astype(int)
                 assert mask[rows, cols].all(), f"{obj.category}: grasp centre off its mask"
                 assert np.all((grasps[:, 2] >= 6) & (grasps[:, 2] <= 130)), grasps[:, 2]
                 assert np.all((grasps[:, 3] >= 4) & (grasps[:, 3] <= 40)), grasps[:, 3]

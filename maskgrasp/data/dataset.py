@@ -90,7 +90,7 @@ def _affine(
         rotation = math.radians(rng.uniform(-augment.max_rotation_deg, augment.max_rotation_deg))
         zoom = float(rng.uniform(*augment.zoom))
     if flip:
-        mirror = np.array([[-1.0, 0, width - 1], [0, 1, 0], [0, 0, 1]])
+        mirror = np.array([[-1.0, 0, width], [0, 1, 0], [0, 0, 1]])
         matrix = matrix @ mirror
     if rotation or zoom != 1.0:
         # getRotationMatrix2D turns counter-clockwise as displayed, like our angles.
@@ -136,7 +136,10 @@ def make_item(
     augment = augment or Augmentation()
     height, width = raw.image.shape[:2]
     matrix, flip, rotation, scale = _affine(width, height, size, rng, augment)
-    warp = matrix[:2]
+    # The matrix maps continuous coordinates (pixel i covers [i, i+1)); OpenCV samples at
+    # integer pixel centres, so the image warp is the same map shifted by half a pixel.
+    half = np.array([[1.0, 0, 0.5], [0, 1, 0.5], [0, 0, 1]])
+    warp = (np.linalg.inv(half) @ matrix @ half)[:2]
     image = cv2.warpAffine(
         raw.image,
         warp,

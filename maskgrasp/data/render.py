@@ -38,7 +38,8 @@ def rasterize(placed: PlacedObject, size: int, margin: int = 4) -> dict | None:
     for index, (primitive, polygon) in enumerate(
         zip(placed.model.primitives, placed.polygons, strict=True), start=1
     ):
-        local = np.round((polygon - [x0, y0]) * SUBPIXEL).astype(np.int32)
+        # Continuous coordinates (pixel i covers [i, i+1)); OpenCV puts pixel centres at integers.
+        local = np.round((polygon - [x0 + 0.5, y0 + 0.5]) * SUBPIXEL).astype(np.int32)
         cv2.fillPoly(labels, [local], 0 if primitive.hole else index, cv2.LINE_8, SUBPIXEL_BITS)
         if primitive.part is not None:
             slot_of_primitive[index] = part_names.index(primitive.part) + 1

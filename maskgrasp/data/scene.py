@@ -140,8 +140,9 @@ def _feasible(
     size = id_map.shape[0]
     rect = corners(grasps)  # [N, 4, 2]
     keep = np.ones(len(grasps), dtype=bool)
-    centre_col = np.round(grasps[:, 0]).astype(int)
-    centre_row = np.round(grasps[:, 1]).astype(int)
+    # Continuous pixel coordinates: the pixel holding point (x, y) is (floor(x), floor(y)).
+    centre_col = np.floor(grasps[:, 0]).astype(int)
+    centre_row = np.floor(grasps[:, 1]).astype(int)
     inside = (centre_col >= 0) & (centre_col < size) & (centre_row >= 0) & (centre_row < size)
     keep &= inside
     keep[inside] &= target[centre_row[inside], centre_col[inside]]
@@ -161,12 +162,12 @@ def _feasible(
         axis=1,
     )  # [N, 8, 2]
     for index in np.nonzero(keep)[0]:
-        points = np.round(grid[index].reshape(-1, 2)).astype(int)
+        points = np.floor(grid[index].reshape(-1, 2)).astype(int)
         points = np.clip(points, 0, size - 1)
         if np.mean(id_map[points[:, 1], points[:, 0]] > object_id) > 0.15:
             keep[index] = False
             continue
-        finger = np.round(fingers[index]).astype(int)
+        finger = np.floor(fingers[index]).astype(int)
         if np.any((finger < 0) | (finger >= size)):
             keep[index] = False
             continue
