@@ -12,6 +12,7 @@ import io
 import json
 import shutil
 import subprocess
+import time
 
 import httpx
 import pytest
@@ -54,6 +55,7 @@ def test_container_serves_grasps_without_torch() -> None:
         for _ in range(100):
             if httpx.get(base + "/readyz", timeout=2).status_code == 200:
                 break
+            time.sleep(0.2)
         buffer = io.BytesIO()
         Image.new("RGB", (640, 480), (120, 80, 60)).save(buffer, "JPEG")
         response = httpx.post(
