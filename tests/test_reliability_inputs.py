@@ -47,10 +47,12 @@ PNG_B64 = base64.b64encode(PNG).decode()
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+def server(
+    default_model_dir: Path, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[LiveServer]:
     env = {"MASKGRASP_PRESENCE_THRESHOLD": "0"}
     with start_server(
-        Path("/tmp/mg/tiny"), env=env, log_dir=tmp_path_factory.mktemp("inputs")
+        default_model_dir, env=env, log_dir=tmp_path_factory.mktemp("inputs")
     ) as live:
         yield live
 
@@ -109,6 +111,8 @@ VALID: list[tuple[str, Callable[[], dict[str, Any]], tuple[int, int]]] = [
     ("tiny_1x1", lambda: multipart(encode(rgb_image(1, 1), "PNG")), (1, 1)),
     ("tiny_2x3_jpeg", lambda: multipart(encode(rgb_image(2, 3), "JPEG")), (2, 3)),
     ("wide_4000x20", lambda: multipart(encode(rgb_image(4000, 20), "PNG")), (4000, 20)),
+    ("wide_9000x10", lambda: multipart(encode(rgb_image(9000, 10), "PNG")), (9000, 10)),
+    ("tall_10x9000", lambda: multipart(encode(rgb_image(10, 9000), "PNG")), (10, 9000)),
     ("tall_20x4000", lambda: multipart(encode(rgb_image(20, 4000), "PNG")), (20, 4000)),
     ("png_labelled_image_jpeg", lambda: multipart(PNG, content_type="image/jpeg"), (96, 72)),
     (
@@ -560,7 +564,7 @@ def test_equivalent_encodings_give_the_same_grasps(
 CONNECTION_BREAKERS = {
     "deeply_nested_json": lambda: raw_json("[" * 100_000 + "]" * 100_000),
     "json_integer_5000_digits": lambda: raw_json('{"top_k": ' + "9" * 5000 + "}"),
-    "extreme_aspect_4000x20": lambda: multipart(encode(rgb_image(4000, 20), "PNG")),
+    "extreme_aspect_9000x10": lambda: multipart(encode(rgb_image(9000, 10), "PNG")),
     "png_bomb": lambda: multipart(png_bomb()),
 }
 
