@@ -34,7 +34,7 @@ from maskgrasp.data.render import background, composite_objects, rasterize
 from maskgrasp.data.shapes import PlacedObject, place
 from maskgrasp.geometry import corners
 
-GENERATOR_VERSION = "maskgrasp-synth-1.0.0"
+GENERATOR_VERSION = "maskgrasp-synth-1.1.0"
 IMAGE_SIZE = 416
 SPLIT_CODES = {"seen": 1, "unseen": 2, "all": 3}
 OBJECT_COUNT_WEIGHTS = {1: 0.05, 2: 0.15, 3: 0.25, 4: 0.24, 5: 0.18, 6: 0.13}
@@ -323,7 +323,9 @@ def _absent_prompts(
     expected = present_count * ABSENT_FRACTION / (1 - ABSENT_FRACTION) if present_count else 0.5
     count = int(expected) + int(rng.random() < expected - int(expected))
     in_scene = {obj.category for obj in objects}
-    pool = UNSEEN_CATEGORIES if split == "unseen" else tuple(BY_NAME)
+    # A Seen-split scene (training, Seen test) never names an Unseen category, not even as an
+    # absent target: otherwise the presence head learns "Unseen name = absent" from training.
+    pool = {"seen": SEEN_CATEGORIES, "unseen": UNSEEN_CATEGORIES}.get(split, tuple(BY_NAME))
     candidates = [name for name in pool if name not in in_scene]
     look_alikes = [
         name for obj in objects for name in BY_NAME[obj.category].look_alikes
