@@ -164,14 +164,19 @@ def test_target_maps_follow_the_angle_convention() -> None:
     torch.testing.assert_close(maps["width_map"][0][covered].mean(), torch.tensor(30.0 / 32.0))
 
 
-def test_a_few_steps_fit_one_batch(scene_batch: dict) -> None:
-    """GG-CNN + text (the cheapest) must be able to reduce its loss on one batch."""
-    model = make_model("ggcnn_text").train()
+def test_a_few_steps_fit_one_batch() -> None:
+    """GG-CNN + text (the cheapest, at 112 px) must be able to reduce its loss on one batch."""
+    dataset = SyntheticSceneDataset(
+        seed=5, num_scenes=4, split="seen", input_size=112, augment=False
+    )
+    batch = collate_samples([dataset[index] for index in range(4)])
+    torch.manual_seed(0)
+    model = build_model("ggcnn_text", {"input_size": 112}).train()
     optimiser = torch.optim.Adam(model.parameters(), lr=3e-3)
-    inputs = (scene_batch["image"], scene_batch["text_tokens"], scene_batch["text_mask"])
+    inputs = (batch["image"], torch.randn(4, 6, TEXT_DIM), torch.ones(4, 6))
     history = []
-    for _ in range(25):
-        losses = model.compute_losses(model(*inputs), scene_batch)
+    for _ in range(15):
+        losses = model.compute_losses(model(*inputs), batch)
         optimiser.zero_grad()
         losses["loss"].backward()
         optimiser.step()
