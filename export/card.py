@@ -20,6 +20,8 @@ import onnxruntime
 import torch
 from torch import nn
 
+from export.graphs import GraspModel, TextTransformer
+
 if TYPE_CHECKING:
     from export.pipeline import ExportOptions
 
@@ -56,7 +58,7 @@ def _count(parameters: list[nn.Parameter]) -> dict[str, int]:
     return {"trainable": trainable, "frozen": total - trainable, "total": total}
 
 
-def _modules_run_by(model: nn.Module, run: Any) -> set[int]:
+def _modules_run_by(model: GraspModel, run: Any) -> set[int]:
     """ids of the modules whose forward is entered while `run()` executes."""
     entered: set[int] = set()
     handles = [
@@ -73,7 +75,7 @@ def _modules_run_by(model: nn.Module, run: Any) -> set[int]:
 
 
 def parameter_counts(
-    model: nn.Module, transformer: nn.Module, input_size: int, text_dim: int
+    model: GraspModel, transformer: TextTransformer, input_size: int, text_dim: int
 ) -> dict[str, dict[str, int]]:
     image = torch.zeros(1, 3, input_size, input_size)
     tokens, mask = torch.zeros(1, 4, text_dim), torch.ones(1, 4)
@@ -114,8 +116,8 @@ def _graph_opset(path: Path) -> int:
 
 def build_card(
     *,
-    model: nn.Module,
-    transformer: nn.Module,
+    model: GraspModel,
+    transformer: TextTransformer,
     folder: Path,
     options: ExportOptions,
     input_size: int,
@@ -127,7 +129,7 @@ def build_card(
     parity_report: dict[str, Any],
     preprocess: dict[str, Any],
 ) -> dict[str, Any]:
-    config = getattr(model, "config", None)
+    config: Any = getattr(model, "config", None)
     config_dict = config.to_dict() if hasattr(config, "to_dict") else {}
     calibration = {**DEFAULT_CALIBRATION, **(options.calibration or {})}
     text_report = parity_report["text_encoder"]

@@ -12,6 +12,7 @@ Used by export.pipeline; run ``python -m export --help`` for the command line.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import nn
@@ -24,12 +25,16 @@ DECODER_OUTPUTS = {
     "pred_attention": "attention",
 }
 TEXT_OUTPUT = "token_embeddings"
+# Any nn.Module with the registry interface (encode_image, decode, config; docs/interfaces.md),
+# and a Hugging Face encoder: typed loosely because nn.Module's attributes are dynamic.
+GraspModel = Any
+TextTransformer = Any
 
 
 class ImageEncoderGraph(nn.Module):
     """image [B,3,S,S] → the model's image features, as a tuple in `feature_names` order."""
 
-    def __init__(self, model: nn.Module, feature_names: list[str]) -> None:
+    def __init__(self, model: GraspModel, feature_names: list[str]) -> None:
         super().__init__()
         self.model = model
         self.feature_names = feature_names
@@ -42,7 +47,7 @@ class ImageEncoderGraph(nn.Module):
 class GraspDecoderGraph(nn.Module):
     """(image features..., text_tokens [B,K,D], text_mask [B,K] float) → rects, scores, ..."""
 
-    def __init__(self, model: nn.Module, feature_names: list[str], output_keys: list[str]):
+    def __init__(self, model: GraspModel, feature_names: list[str], output_keys: list[str]):
         super().__init__()
         self.model = model
         self.feature_names = feature_names
@@ -58,7 +63,7 @@ class GraspDecoderGraph(nn.Module):
 class TextEncoderGraph(nn.Module):
     """A Hugging Face encoder: (input_ids, attention_mask[, token_type_ids]) → token embeddings."""
 
-    def __init__(self, transformer: nn.Module, uses_token_types: bool) -> None:
+    def __init__(self, transformer: TextTransformer, uses_token_types: bool) -> None:
         super().__init__()
         self.transformer = transformer
         self.uses_token_types = uses_token_types
@@ -89,7 +94,7 @@ def _save(program: torch.onnx.ONNXProgram | None, path: Path) -> None:
 
 
 def export_image_encoder(
-    model: nn.Module, feature_names: list[str], example_image: torch.Tensor, path: Path
+    model: GraspModel, feature_names: list[str], example_image: torch.Tensor, path: Path
 ) -> None:
     batch = torch.export.Dim("batch", min=1, max=1024)
     program = torch.onnx.export(
@@ -106,7 +111,7 @@ def export_image_encoder(
 
 
 def export_grasp_decoder(
-    model: nn.Module,
+    model: GraspModel,
     feature_names: list[str],
     output_keys: list[str],
     example_features: dict[str, torch.Tensor],
@@ -136,7 +141,10 @@ def export_grasp_decoder(
 
 
 def export_text_encoder(
-    transformer: nn.Module, uses_token_types: bool, example_inputs: list[torch.Tensor], path: Path
+    transformer: TextTransformer,
+    uses_token_types: bool,
+    example_inputs: list[torch.Tensor],
+    path: Path,
 ) -> list[str]:
     """Writes the text encoder graph; returns its input names."""
     names = ["input_ids", "attention_mask"] + (["token_type_ids"] if uses_token_types else [])

@@ -16,9 +16,8 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 import torch
-from torch import nn
 
-from export.graphs import DECODER_OUTPUTS
+from export.graphs import DECODER_OUTPUTS, GraspModel, TextTransformer
 
 TOLERANCE = 1e-4
 TIE_GAP = 1e-6
@@ -53,7 +52,7 @@ def _random_text_mask(batch: int, tokens: int, generator: torch.Generator) -> to
 
 
 def check_grasp_network(
-    model: nn.Module,
+    model: GraspModel,
     folder: Path,
     feature_names: list[str],
     output_keys: list[str],
@@ -115,7 +114,7 @@ def _masked_max_difference(first: np.ndarray, second: np.ndarray, mask: np.ndarr
 
 
 def check_text_encoder(
-    transformer: nn.Module, path: Path, names: list[str], vocab_size: int, seed: int
+    transformer: TextTransformer, path: Path, names: list[str], vocab_size: int, seed: int
 ) -> dict[str, Any]:
     generator = torch.Generator().manual_seed(seed)
     session = _session(path)

@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 
 from export import card as card_module
 from export import graphs, parity
+from export.graphs import GraspModel, TextTransformer
 
 IMAGENET_MEAN = [0.485, 0.456, 0.406]
 IMAGENET_STD = [0.229, 0.224, 0.225]
@@ -58,7 +58,7 @@ class ExportOptions:
     seed: int = 0
 
 
-def load_text_transformer(text_encoder_dir: Path) -> tuple[nn.Module, bool, int]:
+def load_text_transformer(text_encoder_dir: Path) -> tuple[TextTransformer, bool, int]:
     """The frozen Hugging Face encoder, whether it takes token_type_ids, and its width D.
 
     Loaded the way maskgrasp.text.TextEncoder loads it (a CLIP folder gives its text tower).
@@ -130,7 +130,7 @@ class GraspGraphs:
 
 
 def export_grasp_graphs(
-    model: nn.Module, folder: Path, input_size: int, text_dim: int, seed: int = 0
+    model: GraspModel, folder: Path, input_size: int, text_dim: int, seed: int = 0
 ) -> GraspGraphs:
     """image_encoder.onnx + grasp_decoder.onnx into `folder`, parity-checked (ParityError)."""
     generator = torch.Generator().manual_seed(seed)
@@ -162,7 +162,7 @@ def export_grasp_graphs(
 
 
 def export_model_folder(
-    model: nn.Module, text_encoder_dir: Path, out_dir: Path, options: ExportOptions
+    model: GraspModel, text_encoder_dir: Path, out_dir: Path, options: ExportOptions
 ) -> dict[str, Any]:
     """Export `model` and the text encoder into `out_dir`; returns the card written there."""
     model = model.eval()

@@ -59,9 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     if settings.workers > 1:
         from uvicorn.supervisors import Multiprocess
 
-        server = uvicorn.Server(config)
-        sock = config.bind_socket()
-        Multiprocess(config, target=server.run, sockets=[sock]).run()
+        Multiprocess(config, sockets=[config.bind_socket()]).run()
         return 0
     uvicorn.Server(config).run()
     return 0

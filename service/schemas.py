@@ -25,13 +25,19 @@ class GraspJsonRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     image: str = Field(description="base64 JPEG/PNG/WebP/BMP (a data: URL is accepted too)")
-    prompt: str | None = Field(None, description="one instruction; the answer has the single shape")
+    prompt: str | None = Field(
+        default=None, description="one instruction; the answer has the single shape"
+    )
     prompts: list[str] | None = Field(
         None, description="several instructions for one image; the answer carries `results`"
     )
-    top_k: int | None = Field(None, description="grasps per prompt after NMS (default 5)")
-    max_opening_px: FiniteFloat | None = Field(None, description="drop grasps wider than this")
-    min_jaw_px: FiniteFloat | None = Field(None, description="drop grasps whose jaw is shorter")
+    top_k: int | None = Field(default=None, description="grasps per prompt after NMS (default 5)")
+    max_opening_px: FiniteFloat | None = Field(
+        default=None, description="drop grasps wider than this"
+    )
+    min_jaw_px: FiniteFloat | None = Field(
+        default=None, description="drop grasps whose jaw is shorter"
+    )
     max_opening_m: FiniteFloat | None = Field(
         None, description="metric opening limit; needs depth and fx, fy, cx, cy"
     )
@@ -42,7 +48,7 @@ class GraspJsonRequest(BaseModel):
     fy: FiniteFloat | None = None
     cx: FiniteFloat | None = None
     cy: FiniteFloat | None = None
-    depth_scale: FiniteFloat | None = Field(None, description="metres per PNG unit (0.001)")
+    depth_scale: FiniteFloat | None = Field(default=None, description="metres per PNG unit (0.001)")
 
 
 class Point(BaseModel):
@@ -83,7 +89,7 @@ class Grasp(BaseModel):
     corners: list[list[float]] = Field(
         description="four [x, y] corners in order around the rectangle (geometry.corners)"
     )
-    pose: Pose | None = Field(None, description="only when depth and intrinsics are given")
+    pose: Pose | None = Field(default=None, description="only when depth and intrinsics are given")
     pose_status: Literal["ok", "no_valid_depth", "outside_depth_image"] | None = None
     depth_valid_fraction: float | None = None
 

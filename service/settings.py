@@ -20,44 +20,54 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="MASKGRASP_", extra="ignore")
 
     # Model and onnxruntime
-    model_dir: Path = Field(Path("models/default"), description="exported model folder")
-    workers: int = Field(1, ge=1, le=64, description="uvicorn worker processes")
+    model_dir: Path = Field(default=Path("models/default"), description="exported model folder")
+    workers: int = Field(default=1, ge=1, le=64, description="uvicorn worker processes")
     intra_op_threads: int | None = Field(
-        None, ge=1, le=256, description="onnxruntime threads per session; default cpus // workers"
+        default=None,
+        ge=1,
+        le=256,
+        description="onnxruntime threads per session; default cpus // workers",
     )
-    check_model_hashes: bool = Field(True, description="verify each file's sha256 at startup")
-    warmup_runs: int = Field(3, ge=1, le=50)
+    check_model_hashes: bool = Field(
+        default=True, description="verify each file's sha256 at startup"
+    )
+    warmup_runs: int = Field(default=3, ge=1, le=50)
     presence_threshold: float | None = Field(
-        None, ge=0.0, le=1.0, description="overrides the card's calibrated presence threshold"
+        default=None,
+        ge=0.0,
+        le=1.0,
+        description="overrides the card's calibrated presence threshold",
     )
 
     # Network
     host: str = "127.0.0.1"
-    port: int = Field(8000, ge=1, le=65535)
-    api_key: SecretStr | None = Field(None, description="when set, requests need this key")
-    auth_health: bool = Field(False, description="also require the key on /healthz and /readyz")
+    port: int = Field(default=8000, ge=1, le=65535)
+    api_key: SecretStr | None = Field(default=None, description="when set, requests need this key")
+    auth_health: bool = Field(
+        default=False, description="also require the key on /healthz and /readyz"
+    )
     cors_origins: list[str] = Field(default_factory=list)
     access_log: bool = False
-    graceful_shutdown_s: float = Field(30.0, ge=0.0)
+    graceful_shutdown_s: float = Field(default=30.0, ge=0.0)
 
     # Request limits
-    max_body_bytes: int = Field(20 * 1024 * 1024, ge=1024, description="whole request body")
-    max_image_pixels: int = Field(40_000_000, ge=1, description="decoded width × height")
-    max_image_side: int = Field(12_000, ge=1, description="largest width or height")
-    max_prompt_chars: int = Field(256, ge=1)
-    max_prompts: int = Field(16, ge=1, description="prompts per request")
-    default_top_k: int = Field(5, ge=1)
-    max_top_k: int = Field(50, ge=1)
-    nms_iou: float = Field(0.3, gt=0.0, le=1.0)
-    request_timeout_s: float = Field(30.0, gt=0.0, description="answer 504 after this long")
+    max_body_bytes: int = Field(default=20 * 1024 * 1024, ge=1024, description="whole request body")
+    max_image_pixels: int = Field(default=40_000_000, ge=1, description="decoded width × height")
+    max_image_side: int = Field(default=12_000, ge=1, description="largest width or height")
+    max_prompt_chars: int = Field(default=256, ge=1)
+    max_prompts: int = Field(default=16, ge=1, description="prompts per request")
+    default_top_k: int = Field(default=5, ge=1)
+    max_top_k: int = Field(default=50, ge=1)
+    nms_iou: float = Field(default=0.3, gt=0.0, le=1.0)
+    request_timeout_s: float = Field(default=30.0, gt=0.0, description="answer 504 after this long")
 
     # Overload: inferences run at most this many at once; beyond the queue answer 503 at once.
-    max_concurrent_inferences: int = Field(1, ge=1, le=64)
-    max_queued_requests: int = Field(12, ge=0, le=10_000)
-    retry_after_s: int = Field(1, ge=0)
+    max_concurrent_inferences: int = Field(default=1, ge=1, le=64)
+    max_queued_requests: int = Field(default=12, ge=0, le=10_000)
+    retry_after_s: int = Field(default=1, ge=0)
 
     # Text-embedding cache
-    text_cache_size: int = Field(1024, ge=0)
+    text_cache_size: int = Field(default=1024, ge=0)
     warm_prompts: list[str] = Field(default_factory=list, description="encoded at startup")
 
     def resolved_intra_op_threads(self) -> int:
