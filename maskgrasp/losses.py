@@ -286,3 +286,84 @@ def same_object_pairs(instance_ids: torch.Tensor) -> torch.Tensor:
     """[B,M] instance ids -> [B,M,M] True where two proposals sit on the same object."""
     same = instance_ids[:, :, None] == instance_ids[:, None, :]
     return same & (instance_ids[:, :, None] >= 0)
+
+
+# ------------------------------------------------------------------ MaskGrasp total
+LOSS_DEFAULTS = {
+    "beta": 1.4,  # paper: smoothL1 weight in L_grasp
+    "correspondence_weight": 0.8,  # paper: λ_c
+    "correspondence_margin": 0.1,  # paper: α
+    "correspondence_exclude_same_object": True,
+    "proposal_weight": 1.0,
+    "presence_weight": 0.5,
+    "listwise_weight": 1.0,
+}
+
+
+def maskgrasp_losses(
+    outputs: dict[str, torch.Tensor],
+    batch: dict[str, torch.Tensor],
+    stride: int,
+    size_reference: float,
+    weights: dict[str, float | bool] | None = None,
+) -> dict[str, torch.Tensor]:
+    """L_total = L_grasp + λ_c·L_cor + proposal and presence terms (grasp stage)."""
+    w = {**LOSS_DEFAULTS, **(weights or {})}
+    gt_grasps = batch["gt_grasps"]
+    gt_valid = batch["gt_grasps_valid"] & batch["gt_present"][:, None]
+    proposals = proposal_loss(
+        outputs["pred_dense"],
+        batch["gt_all_grasps"],
+        batch["gt_all_grasps_valid"],
+        stride,
+        size_reference,
+    )
+    positive, matched = match_proposals(outputs["pred_rects"], gt_grasps, gt_valid)
+    grasp = grasp_loss(
+        outputs["pred_scores"],
+        outputs["pred_rects"],
+        gt_grasps,
+        positive,
+        matched,
+        stride,
+        size_reference,
+        beta=float(w["beta"]),
+        listwise_weight=float(w["listwise_weight"]),
+    )
+    presence = presence_loss(outputs["pred_presence"], batch["gt_present"])
+    total = (
+        grasp["loss"]
+        + float(w["proposal_weight"]) * proposals["loss"]
+        + float(w["presence_weight"]) * presence
+    )
+    result = {
+        "grasp": grasp["loss"],
+        "grasp_classification": grasp["classification"],
+        "grasp_listwise": grasp["listwise"],
+        "grasp_regression": grasp["regression"],
+        "proposal_heat": proposals["heat"],
+        "proposal_box": proposals["box"],
+        "presence": presence,
+        "positive_fraction": positive.any(1).float().sum()
+        / batch["gt_present"].float().sum().clamp(min=1.0),
+    }
+    correspondence_weight = float(w["correspondence_weight"])
+    if "z_seg" in outputs and correspondence_weight > 0:
+        excluded = None
+        if w["correspondence_exclude_same_object"]:
+            ids = instance_ids_at(
+                outputs["pred_rects"][..., :2].detach(),
+                batch["gt_instance_masks"],
+                batch["gt_instance_masks_valid"],
+            )
+            excluded = same_object_pairs(ids)
+        correspondence = correspondence_loss(
+            outputs["z_vis"],
+            outputs["z_seg"],
+            float(w["correspondence_margin"]),
+            excluded,
+        )
+        total = total + correspondence_weight * correspondence
+        result["correspondence"] = correspondence
+    result["loss"] = total
+    return result

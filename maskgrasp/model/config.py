@@ -20,8 +20,9 @@ class MaskGraspConfig:
     pretrained_backbone: bool = True
     # Frozen in the grasp stage (it belongs to the segmentation extractor; see docs/architecture.md).
     freeze_backbone: bool = True
-    # Dense heads work at stride 8 (28 x 28 cells at 224).
-    feature_stride: int = 8
+    # The proposal head works at stride 4 (56 x 56 cells at 224): the benchmark's grasps are
+    # ~12 x 5 px, so a stride-8 cell is coarser than the IoU tolerance. Segmentation: stride 8.
+    feature_stride: int = 4
     # Channels of the proposal head's neck (the map the grasp-region features are sampled from).
     proposal_channels: int = 96
     # Channels of the segmentation features F^seg and size of the instance embedding.
@@ -30,7 +31,7 @@ class MaskGraspConfig:
     # Number of grasp proposals M kept in-graph (local-peak test + top-k).
     num_proposals: int = 64
     # Reference length (pixels) for the log-width / log-height regression.
-    size_reference: float = 32.0
+    size_reference: float = 16.0
     # RoI sampling grid inside each rotated rectangle (along w, along h) and how much
     # larger than the rectangle the sampled window is (context around the fingers).
     roi_grid: tuple[int, int] = (4, 4)

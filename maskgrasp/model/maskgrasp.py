@@ -103,14 +103,13 @@ class MaskGrasp(nn.Module):
     def encode_segmentation(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
         """Segmentation pre-training outputs (no proposals, no text)."""
         assert self.segmentation_head is not None, "use_segmentation=False has no segmentation"
-        c8, c16, c32 = self.backbone(image)
-        _, foreground, embeddings = self.segmentation_head(c8, c16, c32)
+        _, foreground, embeddings = self.segmentation_head(self.backbone(image))
         return {"pred_foreground": foreground, "pred_instance_embedding": embeddings}
 
     def encode_image_with_extras(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
         config = self.config
-        c8, c16, c32 = self.backbone(image)
-        proposal_features, dense = self.proposal_head(c8, c16, c32)  # [B,Cp,Hf,Wf], [B,7,Hf,Wf]
+        taps = self.backbone(image)
+        proposal_features, dense = self.proposal_head(taps)  # [B,Cp,Hf,Wf], [B,7,Hf,Wf]
         dense_rects = decode_dense_rects(dense, config.feature_stride, config.size_reference)
         cells, proposal_logits = select_proposals(dense[:, GRASPABILITY], config.num_proposals)
         proposal_rects = gather_cells(dense_rects, cells)  # [B,M,5]
@@ -145,7 +144,7 @@ class MaskGrasp(nn.Module):
             "pred_dense": dense,
         }
         if self.segmentation_head is not None and self.segmentation_projection is not None:
-            segmentation_features, foreground, embeddings = self.segmentation_head(c8, c16, c32)
+            segmentation_features, foreground, embeddings = self.segmentation_head(taps)
             segmentation_sampled = sample_rectangles(
                 segmentation_features,
                 rects,

@@ -1,10 +1,11 @@
 """Grasp region proposal head: dense graspability + rotated-rectangle regression.
 
-At every stride-8 cell the head predicts a graspability logit and a rectangle
-(centre offset in cells, log w, log h relative to `size_reference`, sin 2θ, cos 2θ).
-`select_proposals` keeps the top-M local peaks in-graph (a 3x3 max-pool peak test
-plus top-k: unlike NMS it exports to ONNX). Rectangles follow docs/interfaces.md:
-(x, y, w, h, angle_rad), input pixels, angle counter-clockwise as displayed.
+At every cell (stride 4 by default: the benchmark's grasps are only ~12 x 5 pixels at 224)
+the head predicts a graspability logit and a rectangle (centre offset in cells, log w and
+log h relative to `size_reference`, sin 2θ, cos 2θ). `select_proposals` keeps the top-M
+local peaks in-graph (a 3x3 max-pool peak test plus top-k: unlike NMS it exports to ONNX).
+Rectangles follow docs/interfaces.md: (x, y, w, h, angle_rad), input pixels, angle
+counter-clockwise as displayed.
 
     python -m pytest tests/test_model_forward.py
 """
@@ -31,6 +32,20 @@ class ConvBlock(nn.Sequential):
         )
 
 
+class SeparableBlock(nn.Sequential):
+    """Depthwise 3x3 + pointwise 1x1: a cheap 3x3 at high resolution."""
+
+    def __init__(self, channels: int):
+        super().__init__(
+            nn.Conv2d(channels, channels, 3, padding=1, groups=channels, bias=False),
+            nn.BatchNorm2d(channels),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(channels, channels, 1, bias=False),
+            nn.BatchNorm2d(channels),
+            nn.ReLU(inplace=True),
+        )
+
+
 class FeaturePyramidNeck(nn.Module):
     """Top-down fusion of the stride-8/16/32 maps into one stride-8 map."""
 
@@ -47,20 +62,34 @@ class FeaturePyramidNeck(nn.Module):
 
 
 class ProposalHead(nn.Module):
-    def __init__(self, config: MaskGraspConfig, tap_channels: tuple[int, int, int]):
+    def __init__(self, config: MaskGraspConfig, tap_channels: tuple[int, int, int, int]):
         super().__init__()
+        assert config.feature_stride in (4, 8), "the proposal head works at stride 4 or 8"
         self.config = config
-        self.neck = FeaturePyramidNeck(tap_channels, config.proposal_channels)
-        self.predict = nn.Conv2d(config.proposal_channels, DENSE_CHANNELS, 1)
+        channels = config.proposal_channels
+        self.neck = FeaturePyramidNeck(tap_channels[1:], channels)  # type: ignore[arg-type]
+        self.stride_4 = (
+            nn.ModuleDict(
+                {
+                    "lateral": nn.Conv2d(tap_channels[0], channels, 1),
+                    "refine": SeparableBlock(channels),
+                }
+            )
+            if config.feature_stride == 4
+            else None
+        )
+        self.predict = nn.Conv2d(channels, DENSE_CHANNELS, 1)
         # Start with a low graspability prior (focal-loss practice) and unit-size rectangles.
-        nn.init.constant_(self.predict.bias, 0.0)
-        nn.init.constant_(self.predict.bias[GRASPABILITY], -2.0)
         nn.init.normal_(self.predict.weight, std=0.01)
+        nn.init.constant_(self.predict.bias, 0.0)
+        nn.init.constant_(self.predict.bias[GRASPABILITY], -4.0)
 
-    def forward(
-        self, c8: torch.Tensor, c16: torch.Tensor, c32: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        features = self.neck(c8, c16, c32)  # [B,Cp,Hf,Wf]
+    def forward(self, taps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        c4, c8, c16, c32 = taps
+        features = self.neck(c8, c16, c32)  # [B,Cp,S/8,S/8]
+        if self.stride_4 is not None:
+            upsampled = F.interpolate(features, size=c4.shape[-2:], mode="nearest")
+            features = self.stride_4["refine"](self.stride_4["lateral"](c4) + upsampled)
         dense = self.predict(features)  # [B,7,Hf,Wf]
         return features, dense
 
@@ -89,7 +118,7 @@ def decode_dense_rects(dense: torch.Tensor, stride: int, size_reference: float) 
 def select_proposals(
     graspability_logits: torch.Tensor, num_proposals: int
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Top-M local peaks of [B,Hf,Wf] logits -> (cell indices [B,M] int64 ascending, logits [B,M])."""
+    """Top-M local peaks of [B,Hf,Wf] logits -> (cell indices [B,M] ascending, logits [B,M])."""
     batch = graspability_logits.shape[0]
     logits = graspability_logits.unsqueeze(1)  # [B,1,Hf,Wf]
     local_max = F.max_pool2d(logits, kernel_size=3, stride=1, padding=1)

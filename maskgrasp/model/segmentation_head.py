@@ -1,7 +1,7 @@
 """Class-agnostic instance segmentation head: the segmentation extractor's F^seg.
 
 From the backbone's stride-8/16/32 maps it builds the segmentation features F^seg
-[B,Cs,Hf,Wf] and predicts from them a foreground logit and a per-pixel instance
+[B,Cs,S/8,S/8] and predicts from them a foreground logit and a per-pixel instance
 embedding (trained with a pull/push loss in the segmentation pre-training stage,
 see maskgrasp/losses.py). In the grasp stage it is frozen with the backbone.
 
@@ -18,16 +18,17 @@ from maskgrasp.model.proposal_head import FeaturePyramidNeck
 
 
 class SegmentationHead(nn.Module):
-    def __init__(self, config: MaskGraspConfig, tap_channels: tuple[int, int, int]):
+    def __init__(self, config: MaskGraspConfig, tap_channels: tuple[int, int, int, int]):
         super().__init__()
-        self.neck = FeaturePyramidNeck(tap_channels, config.segmentation_channels)
+        self.neck = FeaturePyramidNeck(tap_channels[1:], config.segmentation_channels)  # type: ignore[arg-type]
         self.foreground = nn.Conv2d(config.segmentation_channels, 1, 1)
         self.embedding = nn.Conv2d(config.segmentation_channels, config.instance_embedding_dim, 1)
 
     def forward(
-        self, c8: torch.Tensor, c16: torch.Tensor, c32: torch.Tensor
+        self, taps: list[torch.Tensor]
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        features = self.neck(c8, c16, c32)  # F^seg [B,Cs,Hf,Wf]
-        foreground_logits = self.foreground(features).squeeze(1)  # [B,Hf,Wf]
-        embeddings = self.embedding(features)  # [B,E,Hf,Wf]
+        _, c8, c16, c32 = taps
+        features = self.neck(c8, c16, c32)  # F^seg [B,Cs,S/8,S/8]
+        foreground_logits = self.foreground(features).squeeze(1)  # [B,S/8,S/8]
+        embeddings = self.embedding(features)  # [B,E,S/8,S/8]
         return features, foreground_logits, embeddings

@@ -1,0 +1,350 @@
+"""Evaluation: top-1 / top-k success, Seen / Unseen / H with bootstrap intervals, absent prompts.
+
+    python -m maskgrasp.evaluate --data DIR (--checkpoint FILE | --model EXPORTED_DIR)
+        [--split seen|unseen|all] [--json OUT] [--top-k K] [--limit N] [--calibration C.json]
+
+DIR is a folder in the Grasp-Anything layout (maskgrasp.data.synth writes one); when it holds
+seen/ and unseen/ subfolders both are evaluated (so is --split all on one folder, split by
+category). A prediction is scored with maskgrasp.metrics.grasp_success in the Grasp-Anything
+label convention, in original-image pixels (the model's rectangles go back through the
+letterbox). Top-1 is the highest-scored proposal; top-k takes the k best after rotated NMS.
+Absent-target figures use the presence threshold (the checkpoint's calibration file, the
+exported card's, or 0.5): the false-grasp rate on absent prompts, and the success rate on
+present prompts counting a prompt the model calls absent as a failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from maskgrasp import geometry
+from maskgrasp.metrics import bootstrap_interval, grasp_success, harmonic_mean, top_k_success
+
+NMS_IOU = 0.3
+
+
+@dataclass
+class Record:
+    """One prompt's outcome (what evaluation and calibration need)."""
+
+    sample_id: str
+    category: str
+    prompt: str
+    present: bool
+    success: bool  # top-1
+    success_top_k: bool
+    top_score: float  # logit of the top-ranked proposal
+    presence: float  # presence logit
+
+
+class Predictor(Protocol):
+    def predict(self, raws: list[Any]) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """Raw samples -> per sample (rects [M,5] original pixels, score logits [M], presence)."""
+        ...
+
+
+class CheckpointPredictor:
+    """A training checkpoint run in PyTorch, fed exactly as in training (make_item)."""
+
+    def __init__(self, checkpoint: str | Path, device: str = "cpu"):
+        import torch
+
+        from maskgrasp.model.registry import load_checkpoint
+        from maskgrasp.text import TextEncoder
+
+        self.torch = torch
+        self.model, state = load_checkpoint(checkpoint, map_location=device)
+        self.device = torch.device(device)
+        self.model.to(self.device)
+        text = state.get("text_encoder") or {}
+        path = text.get("path") if isinstance(text, dict) else None
+        self.text = TextEncoder(
+            path if path and Path(path).is_dir() else None,
+            max_tokens=int(text.get("max_tokens", 32)) if isinstance(text, dict) else 32,
+            device=device,
+        )
+        self.input_size = int(self.model.config.input_size)
+
+    def predict(self, raws: list[Any]) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        from maskgrasp.data.dataset import make_item
+
+        torch = self.torch
+        items = [make_item(raw, self.input_size) for raw in raws]
+        images = torch.stack([item["image"] for item in items]).to(self.device)
+        tokens, mask = self.text.encode([item["prompt"] for item in items])
+        with torch.inference_mode():
+            outputs = self.model.decode(
+                self.model.encode_image(images), tokens.to(self.device), mask.to(self.device)
+            )
+        results = []
+        for row, raw in enumerate(raws):
+            height, width = raw.image.shape[:2]
+            box = geometry.Letterbox.fit(width, height, self.input_size)
+            rects = box.to_original(outputs["pred_rects"][row].double().cpu().numpy())
+            scores = outputs["pred_scores"][row].double().cpu().numpy()
+            results.append((rects, scores, float(outputs["pred_presence"][row])))
+        return results
+
+
+class ExportedPredictor:
+    """An exported model folder run with onnxruntime (maskgrasp.runtime), preprocessed as served."""
+
+    def __init__(self, folder: str | Path):
+        from maskgrasp.runtime import GraspRuntime
+
+        self.runtime = GraspRuntime(folder)
+
+    def predict(self, raws: list[Any]) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        from PIL import Image
+
+        results = []
+        for raw in raws:
+            model_input, box = self.runtime.preprocess(Image.fromarray(raw.image))
+            tokens, mask = self.runtime.pad_text(self.runtime.encode_text([raw.prompt]))
+            outputs = self.runtime.run_grasp_network(model_input, tokens, mask)
+            rects = box.to_original(outputs["rects"][0].astype(np.float64))
+            scores = outputs["scores"][0].astype(np.float64)
+            results.append((rects, scores, float(outputs["presence"][0])))
+        return results
+
+
+def score_sample(
+    raw: Any, rects: np.ndarray, scores: np.ndarray, presence: float, top_k: int
+) -> Record:
+    """Top-1 and top-k success of one prompt against its target's grasps."""
+    success = success_k = False
+    order = np.argsort(-scores, kind="stable")
+    top_score = float(scores[order[0]]) if len(scores) else float("-inf")
+    if raw.present and len(raw.target_grasps) and len(rects):
+        gt_labels = geometry.to_grasp_anything(raw.target_grasps)
+        success = grasp_success(geometry.to_grasp_anything(rects[order[0]])[0], gt_labels)
+        kept = geometry.rotated_nms(rects, scores, iou_threshold=NMS_IOU, max_keep=top_k)
+        success_k = top_k_success(geometry.to_grasp_anything(rects[kept]), gt_labels, k=top_k)
+    return Record(
+        raw.sample_id,
+        raw.category,
+        raw.prompt,
+        bool(raw.present),
+        bool(success),
+        bool(success_k),
+        top_score,
+        presence,
+    )
+
+
+def collect_records(
+    predictor: Predictor,
+    dataset: Any,
+    top_k: int = 5,
+    limit: int | None = None,
+    batch_size: int = 16,
+    progress: bool = False,
+) -> list[Record]:
+    """Run the predictor over a dataset with a `raw(i)` accessor (GraspAnythingDataset)."""
+    count = len(dataset) if limit is None else min(limit, len(dataset))
+    records: list[Record] = []
+    starts = range(0, count, batch_size)
+    if progress:
+        from tqdm import tqdm
+
+        starts = tqdm(starts, desc="evaluate", unit="batch")
+    for start in starts:
+        raws = [dataset.raw(i) for i in range(start, min(count, start + batch_size))]
+        for raw, (rects, scores, presence) in zip(raws, predictor.predict(raws), strict=True):
+            records.append(score_sample(raw, rects, scores, presence, top_k))
+    return records
+
+
+def _sigmoid(value: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-value))
+
+
+def summarise(
+    records: list[Record], threshold: float, presence_temperature: float = 1.0, top_k: int = 5
+) -> dict[str, Any]:
+    """Rates with 95% bootstrap intervals for one split."""
+    present = [r for r in records if r.present]
+    absent = [r for r in records if not r.present]
+    top1 = np.array([r.success for r in present], dtype=float)
+    topk = np.array([r.success_top_k for r in present], dtype=float)
+    said_present = _sigmoid(np.array([r.presence for r in records]) / presence_temperature)
+    said_present = said_present >= threshold
+    present_flags = np.array([r.present for r in records], dtype=bool)
+    false_grasp = said_present[~present_flags].astype(float)
+    gated = top1 * said_present[present_flags] if len(present) else np.zeros(0)
+
+    def rate(values: np.ndarray) -> float | None:
+        return float(values.mean()) if len(values) else None
+
+    def interval(values: np.ndarray) -> list[float] | None:
+        return list(bootstrap_interval(values)) if len(values) else None
+
+    return {
+        "n": len(present),
+        "n_absent": len(absent),
+        "success": rate(top1),
+        "success_ci95": interval(top1),
+        f"success_top{top_k}": rate(topk),
+        f"success_top{top_k}_ci95": interval(topk),
+        "presence_threshold": threshold,
+        "absent_false_grasp_rate": rate(false_grasp),
+        "absent_false_grasp_rate_ci95": interval(false_grasp),
+        "success_at_presence_threshold": rate(gated),
+    }
+
+
+def harmonic_interval(
+    seen: list[Record], unseen: list[Record], resamples: int = 2000, seed: int = 0
+) -> list[float]:
+    """95% bootstrap interval of H, resampling each split's present prompts independently."""
+    s = np.array([r.success for r in seen if r.present], dtype=float)
+    u = np.array([r.success for r in unseen if r.present], dtype=float)
+    if not len(s) or not len(u):
+        return [float("nan"), float("nan")]
+    rng = np.random.default_rng(seed)
+    s_means = rng.binomial(len(s), s.mean(), resamples) / len(s)
+    u_means = rng.binomial(len(u), u.mean(), resamples) / len(u)
+    values = [harmonic_mean(a, b) for a, b in zip(s_means, u_means, strict=True)]
+    return [float(np.quantile(values, 0.025)), float(np.quantile(values, 0.975))]
+
+
+def split_datasets(data: Path, split: str, input_size: int = 224) -> dict[str, Any]:
+    """{split name: dataset} for a folder (seen/ and unseen/ subfolders, or category split)."""
+    from maskgrasp.data.dataset import GraspAnythingDataset
+
+    subfolders = {name: data / name for name in ("seen", "unseen") if (data / name).is_dir()}
+    wanted = ["seen", "unseen"] if split == "all" else [split]
+    if subfolders:
+        wanted = (
+            [name for name in wanted if name in subfolders] if split != "all" else list(subfolders)
+        )
+        return {name: GraspAnythingDataset(subfolders[name], input_size) for name in wanted}
+    if split == "all":
+        return {name: GraspAnythingDataset(data, input_size, split=name) for name in wanted}
+    return {split: GraspAnythingDataset(data, input_size)}
+
+
+def build_predictor(
+    checkpoint: str | None, model: str | None, device: str = "cpu"
+) -> tuple[Predictor, dict[str, float]]:
+    """The predictor and its calibration (card's for an exported model, defaults otherwise)."""
+    if model:
+        exported = ExportedPredictor(model)
+        runtime = exported.runtime
+        calibration = {
+            "presence_threshold": runtime.presence_threshold,
+            "presence_temperature": runtime.presence_temperature,
+            "score_temperature": runtime.score_temperature,
+        }
+        return exported, calibration
+    assert checkpoint is not None
+    defaults = {"presence_threshold": 0.5, "presence_temperature": 1.0, "score_temperature": 1.0}
+    return CheckpointPredictor(checkpoint, device), defaults
+
+
+def print_table(report: dict[str, Any], top_k: int) -> None:
+    header = f"{'split':<8} {'n':>6} {'top-1':>7} {'95% CI':>15} {f'top-{top_k}':>7} {'absent n':>8} {'false grasp':>11} {'top-1@thr':>9}"
+    print(header)
+    for name in ("seen", "unseen", "all"):
+        row = report.get(name)
+        if not isinstance(row, dict):
+            continue
+        low, high = row["success_ci95"] or (float("nan"), float("nan"))
+
+        def show(value: float | None) -> str:
+            return "-" if value is None else f"{value:.3f}"
+
+        print(
+            f"{name:<8} {row['n']:>6} {show(row['success']):>7} {f'[{low:.3f},{high:.3f}]':>15} {show(row[f'success_top{top_k}']):>7} {row['n_absent']:>8} {show(row['absent_false_grasp_rate']):>11} {show(row['success_at_presence_threshold']):>9}"
+        )
+    if "H" in report:
+        low, high = report["H_ci95"]
+        print(f"H = 2SU/(S+U) = {report['H']:.3f}  95% CI [{low:.3f}, {high:.3f}]")
+
+
+def evaluate(
+    data: str | Path,
+    checkpoint: str | None = None,
+    model: str | None = None,
+    split: str = "all",
+    top_k: int = 5,
+    limit: int | None = None,
+    calibration: dict[str, float] | None = None,
+    device: str = "cpu",
+    progress: bool = False,
+) -> dict[str, Any]:
+    predictor, settings = build_predictor(checkpoint, model, device)
+    settings.update(calibration or {})
+    threshold = float(settings["presence_threshold"])
+    temperature = float(settings["presence_temperature"])
+    records = {
+        name: collect_records(predictor, dataset, top_k, limit, progress=progress)
+        for name, dataset in split_datasets(Path(data), split).items()
+    }
+    report: dict[str, Any] = {
+        name: summarise(rows, threshold, temperature, top_k) for name, rows in records.items()
+    }
+    everything = [r for rows in records.values() for r in rows]
+    if len(records) > 1:
+        report["all"] = summarise(everything, threshold, temperature, top_k)
+    if "seen" in report and "unseen" in report:
+        seen_rate, unseen_rate = report["seen"]["success"], report["unseen"]["success"]
+        if seen_rate is not None and unseen_rate is not None:
+            report["H"] = harmonic_mean(seen_rate, unseen_rate)
+            report["H_ci95"] = harmonic_interval(records["seen"], records["unseen"])
+    pooled = report["all"] if "all" in report else next(iter(report.values()))
+    report["n"], report["success"] = pooled["n"], pooled["success"]
+    report["source"] = {"checkpoint": checkpoint, "model": model, "data": str(data), "split": split}
+    report["calibration"] = settings
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m maskgrasp.evaluate", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("--data", required=True, type=Path)
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--checkpoint", help="training checkpoint (.pt)")
+    source.add_argument("--model", help="exported model folder (models/NAME)")
+    parser.add_argument("--split", default="all", choices=("seen", "unseen", "all"))
+    parser.add_argument("--json", type=Path, help="write the report here")
+    parser.add_argument("--top-k", type=int, default=5)
+    parser.add_argument("--limit", type=int, help="at most N prompts per split")
+    parser.add_argument("--calibration", type=Path, help="calibration JSON (presence threshold)")
+    parser.add_argument("--device", default="cpu")
+    args = parser.parse_args(argv)
+    calibration = json.loads(args.calibration.read_text()) if args.calibration else None
+    if calibration:
+        calibration = {
+            k: float(v)
+            for k, v in calibration.items()
+            if k in ("presence_threshold", "presence_temperature", "score_temperature")
+        }
+    report = evaluate(
+        args.data,
+        args.checkpoint,
+        args.model,
+        args.split,
+        args.top_k,
+        args.limit,
+        calibration,
+        args.device,
+        progress=sys.stderr.isatty(),
+    )
+    print_table(report, args.top_k)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,423 @@
+"""Training: segmentation pre-training, then the grasp stage, on scenes generated on the fly.
+
+    python -m maskgrasp.train --config configs/maskgrasp.toml [section.key=value ...]
+    torchrun --nproc-per-node 4 -m maskgrasp.train --config configs/maskgrasp.toml
+
+CPU by default, CUDA when present, DistributedDataParallel under torchrun. The run folder
+(`run.out_dir`) holds `last.pt` (resumable: model, optimiser, step, stage, RNG, recipe),
+`model.pt` (the small final checkpoint for evaluation and export: no optimiser, no text
+encoder), `metrics.jsonl` and `text_cache.pt` (the prompts' frozen embeddings, so a machine
+without the text model can train with `text.embedding_cache`). Models that define
+`compute_losses(outputs, batch)` (the baselines) train with it and skip the segmentation stage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import os
+import random
+import sys
+import time
+import tomllib
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import nn
+from torch.utils.data import DataLoader, Sampler
+from tqdm import tqdm
+
+from maskgrasp.data.dataset import SyntheticSceneDataset, collate_samples
+from maskgrasp.losses import LOSS_DEFAULTS, maskgrasp_losses, segmentation_loss
+from maskgrasp.model.registry import build_model, config_dict
+from maskgrasp.text import TextEncoder
+
+DEFAULT_RECIPE: dict[str, Any] = {
+    "run": {"name": "maskgrasp", "out_dir": "runs/maskgrasp", "seed": 0, "device": "auto"},
+    "data": {"seed": 0, "split": "seen", "num_scenes": 100_000, "augment": True, "workers": 1},
+    "model": {"name": "maskgrasp", "config": {}},
+    "text": {"path": "", "max_tokens": 32, "embedding_cache": ""},
+    "segmentation": {"steps": 300, "batch_size": 16, "lr": 1e-3, "weight_decay": 1e-4},
+    "train": {
+        "steps": 2000,
+        "batch_size": 16,
+        "lr": 1e-3,
+        "weight_decay": 1e-4,
+        "warmup_steps": 100,
+        "grad_clip": 5.0,
+        "log_every": 10,
+        "checkpoint_every": 250,
+        "resume": True,
+    },
+    "loss": dict(LOSS_DEFAULTS),
+}
+GRASP_LOSS_KEYS = ("grasp", "correspondence", "proposal_heat", "presence", "positive_fraction")
+
+
+# ------------------------------------------------------------------ recipe
+def _parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"value = {text}")["value"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def load_recipe(path: str | Path | None, overrides: list[str] | None = None) -> dict[str, Any]:
+    """DEFAULT_RECIPE, updated by the TOML file, updated by `section.key=value` overrides."""
+    recipe = copy.deepcopy(DEFAULT_RECIPE)
+    if path:
+        with open(path, "rb") as handle:
+            for section, values in tomllib.load(handle).items():
+                recipe.setdefault(section, {}).update(values)
+    for override in overrides or []:
+        key, _, text = override.partition("=")
+        *sections, leaf = key.strip().split(".")
+        node = recipe
+        for section in sections:
+            node = node.setdefault(section, {})
+        node[leaf] = _parse_value(text.strip())
+    return recipe
+
+
+# ------------------------------------------------------------------ data order
+class StepSampler(Sampler[int]):
+    """An endless, resumable order: epoch e is a seeded permutation; rank r takes its share."""
+
+    def __init__(self, size: int, batch_size: int, seed: int, rank: int, world: int, step: int):
+        self.size, self.batch_size, self.seed = size, batch_size, seed
+        self.rank, self.world, self.start_step = rank, world, step
+
+    def __iter__(self) -> Iterator[int]:
+        position = (self.start_step * self.world + self.rank) * self.batch_size
+        while True:
+            for offset in range(self.batch_size):
+                index = position + offset
+                epoch, within = divmod(index, self.size)
+                generator = torch.Generator().manual_seed(self.seed * 100_003 + epoch)
+                # One permutation per epoch, recomputed lazily: cheap for the sizes used here.
+                if getattr(self, "_epoch", None) != epoch:
+                    self._epoch, self._order = epoch, torch.randperm(self.size, generator=generator)
+                yield int(self._order[within])
+            position += self.world * self.batch_size
+
+    def __len__(self) -> int:
+        return sys.maxsize
+
+
+def make_loader(
+    recipe: dict[str, Any],
+    input_size: int,
+    batch_size: int,
+    step: int,
+    seed_offset: int,
+    rank: int,
+    world: int,
+) -> Iterator[dict[str, Any]]:
+    data = recipe["data"]
+    dataset = SyntheticSceneDataset(
+        seed=int(data["seed"]),
+        num_scenes=int(data["num_scenes"]),
+        split=str(data["split"]),
+        input_size=input_size,
+        augment=bool(data["augment"]),
+    )
+    sampler = StepSampler(
+        len(dataset), batch_size, int(data["seed"]) + seed_offset, rank, world, step
+    )
+    workers = int(data["workers"])
+    loader = DataLoader(
+        dataset,
+        batch_size=batch_size,
+        sampler=sampler,
+        num_workers=workers,
+        collate_fn=collate_samples,
+        persistent_workers=workers > 0,
+        prefetch_factor=4 if workers > 0 else None,
+    )
+    return iter(loader)
+
+
+def to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
+    return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+
+
+# ------------------------------------------------------------------ state
+def rng_state() -> dict[str, Any]:
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy": np.random.get_state(),
+        "python": random.getstate(),
+    }
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+
+
+def unwrap(model: nn.Module) -> nn.Module:
+    return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
+
+
+def model_checkpoint(
+    model: nn.Module,
+    recipe: dict[str, Any],
+    text: TextEncoder,
+    stage: str,
+    step: int,
+    extra: dict[str, Any],
+) -> dict[str, Any]:
+    """What evaluation and export need: small, no optimiser, no text encoder weights."""
+    return {
+        "model_name": recipe["model"]["name"],
+        "config": config_dict(model),
+        "state_dict": model.state_dict(),
+        "stage": stage,
+        "step": step,
+        "text_encoder": text.describe(),
+        "recipe": recipe,
+        "data": {k: recipe["data"][k] for k in ("seed", "split", "num_scenes")},
+        "seed": recipe["run"]["seed"],
+        **extra,
+    }
+
+
+def make_optimizer(model: nn.Module, lr: float, weight_decay: float) -> torch.optim.Optimizer:
+    decay, no_decay = [], []
+    for parameter in model.parameters():
+        if parameter.requires_grad:
+            (decay if parameter.ndim > 1 else no_decay).append(parameter)
+    groups = [
+        {"params": decay, "weight_decay": weight_decay},
+        {"params": no_decay, "weight_decay": 0.0},
+    ]
+    return torch.optim.AdamW(groups, lr=lr)
+
+
+def learning_rate(step: int, total: int, base: float, warmup: int) -> float:
+    if step < warmup:
+        return base * (step + 1) / warmup
+    progress = (step - warmup) / max(1, total - warmup)
+    return base * (0.05 + 0.95 * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress))))
+
+
+# ------------------------------------------------------------------ one stage
+class SegmentationForward(nn.Module):
+    """The segmentation pre-training forward as a module, so DDP synchronises its gradients."""
+
+    def __init__(self, model: nn.Module):
+        super().__init__()
+        self.model = model
+
+    def forward(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
+        result: dict[str, torch.Tensor] = self.model.encode_segmentation(image)
+        return result
+
+
+def run_stage(
+    stage: str,
+    model: nn.Module,
+    recipe: dict[str, Any],
+    text: TextEncoder,
+    device: torch.device,
+    rank: int,
+    world: int,
+    out_dir: Path,
+    state: dict[str, Any],
+) -> None:
+    """Train one stage to its step budget, resuming from `state` when it holds this stage."""
+    core = unwrap(model)
+    settings = recipe["segmentation" if stage == "segmentation" else "train"]
+    train = recipe["train"]
+    total = int(settings["steps"])
+    if hasattr(core, "set_stage"):
+        core.set_stage(stage)
+    optimizer = make_optimizer(core, float(settings["lr"]), float(settings["weight_decay"]))
+    step = 0
+    if state.get("stage") == stage:
+        optimizer.load_state_dict(state["optimizer"])
+        step = int(state["step"])
+    if step >= total:
+        return
+    trained: nn.Module = SegmentationForward(core) if stage == "segmentation" else core
+    if world > 1:
+        trained = nn.parallel.DistributedDataParallel(
+            trained, device_ids=[device.index] if device.type == "cuda" else None
+        )
+    trained.train()
+    input_size = int(core.config.input_size)
+    batch_size = int(settings["batch_size"])
+    loader = make_loader(
+        recipe, input_size, batch_size, step, 7919 if stage == "segmentation" else 0, rank, world
+    )
+    stride = int(getattr(core.config, "feature_stride", 4))
+    size_reference = float(getattr(core.config, "size_reference", 16.0))
+    log_path = out_dir / "metrics.jsonl"
+    progress = tqdm(total=total, initial=step, desc=stage, disable=rank != 0, dynamic_ncols=True)
+    window: dict[str, list[float]] = {}
+    started = time.perf_counter()
+    first_step = step
+    while step < total:
+        batch = to_device(next(loader), device)
+        lr = learning_rate(step, total, float(settings["lr"]), int(train["warmup_steps"]))
+        for group in optimizer.param_groups:
+            group["lr"] = lr
+        if stage == "segmentation":
+            outputs = trained(batch["image"])
+            losses = segmentation_loss(
+                outputs["pred_foreground"],
+                outputs["pred_instance_embedding"],
+                batch["gt_instance_masks"],
+                batch["gt_instance_masks_valid"],
+            )
+        else:
+            tokens, mask = text.encode(batch["prompt"])
+            outputs = trained(batch["image"], tokens.to(device), mask.to(device))
+            if hasattr(core, "compute_losses"):
+                losses = core.compute_losses(outputs, batch)
+            else:
+                losses = maskgrasp_losses(outputs, batch, stride, size_reference, recipe["loss"])
+        optimizer.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        trainable = [p for p in core.parameters() if p.requires_grad]
+        gradient_norm = torch.nn.utils.clip_grad_norm_(trainable, float(train["grad_clip"]))
+        optimizer.step()
+        step += 1
+        for key, value in losses.items():
+            window.setdefault(key, []).append(float(value.detach()))
+        progress.update(1)
+        if step % int(train["log_every"]) == 0 or step == total:
+            means = {key: sum(v) / len(v) for key, v in window.items()}
+            window.clear()
+            seconds = (time.perf_counter() - started) / (step - first_step)
+            shown = {k: f"{means[k]:.3f}" for k in ("loss", *GRASP_LOSS_KEYS) if k in means}
+            progress.set_postfix(shown, refresh=False)
+            if rank == 0:
+                record = {
+                    "stage": stage,
+                    "step": step,
+                    "lr": lr,
+                    "seconds_per_step": seconds,
+                    "gradient_norm": float(gradient_norm),
+                    **means,
+                    "time": time.time(),
+                }
+                with log_path.open("a") as handle:
+                    handle.write(json.dumps(record) + "\n")
+        if rank == 0 and (step % int(train["checkpoint_every"]) == 0 or step == total):
+            save_last(core, optimizer, recipe, text, stage, step, out_dir)
+    progress.close()
+    state.clear()
+
+
+def save_last(
+    model: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    recipe: dict[str, Any],
+    text: TextEncoder,
+    stage: str,
+    step: int,
+    out_dir: Path,
+) -> None:
+    checkpoint = model_checkpoint(model, recipe, text, stage, step, {})
+    checkpoint.update({"optimizer": optimizer.state_dict(), "rng": rng_state()})
+    temporary = out_dir / "last.pt.tmp"
+    torch.save(checkpoint, temporary)
+    os.replace(temporary, out_dir / "last.pt")
+
+
+# ------------------------------------------------------------------ main
+def select_device(name: str, local_rank: int) -> torch.device:
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda":
+        torch.cuda.set_device(local_rank)
+        return torch.device("cuda", local_rank)
+    return torch.device(name)
+
+
+def train(recipe: dict[str, Any]) -> Path:
+    """Run both stages; returns the path of the final small checkpoint (model.pt)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+    device = select_device(str(recipe["run"]["device"]), local_rank)
+    if world > 1:
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    seed = int(recipe["run"]["seed"])
+    torch.manual_seed(seed + rank)
+    np.random.seed(seed + rank)
+    random.seed(seed + rank)
+    out_dir = Path(recipe["run"]["out_dir"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    model = build_model(recipe["model"]["name"], recipe["model"].get("config", {})).to(device)
+    text_settings = recipe["text"]
+    text = TextEncoder(
+        text_settings.get("path") or None,
+        max_tokens=int(text_settings["max_tokens"]),
+        device=device,
+        embedding_cache=text_settings.get("embedding_cache") or None,
+    )
+    state: dict[str, Any] = {}
+    last = out_dir / "last.pt"
+    if recipe["train"].get("resume", True) and last.is_file():
+        state = torch.load(last, map_location=device, weights_only=False)
+        model.load_state_dict(state["state_dict"])
+        set_rng_state(state["rng"])
+        if rank == 0:
+            print(f"resuming {last}: stage {state['stage']}, step {state['step']}")
+    timings: dict[str, float] = {}
+    stages = ["grasp"]
+    core_config = getattr(model, "config", None)
+    if hasattr(model, "set_stage") and getattr(core_config, "use_segmentation", False):
+        stages.insert(0, "segmentation")
+    if state.get("stage") == "grasp":
+        stages = ["grasp"]
+    for stage in stages:
+        started = time.perf_counter()
+        run_stage(stage, model, recipe, text, device, rank, world, out_dir, state)
+        timings[f"{stage}_seconds"] = time.perf_counter() - started
+    final = out_dir / "model.pt"
+    if rank == 0:
+        unwrap(model).eval()
+        extra = {
+            "timings": timings,
+            "segmentation_steps": int(recipe["segmentation"]["steps"])
+            if "segmentation" in stages
+            else 0,
+        }
+        torch.save(
+            model_checkpoint(
+                unwrap(model), recipe, text, "grasp", int(recipe["train"]["steps"]), extra
+            ),
+            final,
+        )
+        if text.cache_size():
+            text.save_cache(out_dir / "text_cache.pt")
+        print(json.dumps({"checkpoint": str(final), **timings}))
+    if world > 1:
+        dist.destroy_process_group()
+    return final
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m maskgrasp.train", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("--config", required=True, help="TOML recipe (configs/*.toml)")
+    parser.add_argument("overrides", nargs="*", help="section.key=value, e.g. train.steps=100")
+    args = parser.parse_args(argv)
+    train(load_recipe(args.config, args.overrides))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
