@@ -56,7 +56,8 @@ def test_schemathesis_finds_no_5xx_and_no_schema_violation(
         "--report-dir",
         str(tmp_path),
     ]
-    run = subprocess.run(command, capture_output=True, text=True, timeout=240)
+    # cwd: schemathesis keeps a .schemathesis/ cache folder where it runs.
+    run = subprocess.run(command, capture_output=True, text=True, timeout=240, cwd=tmp_path)
     output = run.stdout + run.stderr
     assert run.returncode == 0, output[-6000:]
     assert "passed" in output and "generated" in output, output[-2000:]
