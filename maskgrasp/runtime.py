@@ -180,10 +180,17 @@ class GraspRuntime:
 
     # --- stages -------------------------------------------------------------------------------
 
-    def preprocess(self, image: Image.Image) -> tuple[FloatArray, geometry.Letterbox]:
-        """Letterbox an image into the S×S model input: [1,3,S,S] float32, and the mapping."""
+    def preprocess(
+        self, image: Image.Image, original_size: tuple[int, int] | None = None
+    ) -> tuple[FloatArray, geometry.Letterbox]:
+        """Letterbox an image into the S×S model input: [1,3,S,S] float32, and the mapping.
+
+        `original_size` (width, height) is the size grasps are mapped back to when `image` was
+        decoded at a reduced scale (a JPEG draft); by default the image's own size.
+        """
         rgb = image if image.mode == "RGB" else image.convert("RGB")
-        letterbox = geometry.Letterbox.fit(rgb.width, rgb.height, self.input_size)
+        width, height = original_size or (rgb.width, rgb.height)
+        letterbox = geometry.Letterbox.fit(width, height, self.input_size)
         scaled = rgb.resize(letterbox.scaled_size, Image.Resampling.BILINEAR)
         canvas = Image.new("RGB", (self.input_size, self.input_size), (self.pad_value,) * 3)
         canvas.paste(scaled, (int(letterbox.pad_x), int(letterbox.pad_y)))

@@ -26,7 +26,7 @@ import numpy as np
 from maskgrasp.runtime import GraspRuntime, PromptResult
 from service import pose
 from service.errors import ApiError
-from service.images import configure_pillow, decode_image
+from service.images import configure_pillow, decode_for_model
 from service.metrics import ServiceMetrics
 from service.parsing import GraspQuery
 from service.settings import Settings
@@ -176,7 +176,12 @@ class Engine:
             raise ApiError(503, "not_ready", self.reason)
         settings = self.settings
         times = [time.perf_counter()]
-        image = decode_image(query.image_bytes, settings.max_image_pixels, settings.max_image_side)
+        image, width, height = decode_for_model(
+            query.image_bytes,
+            settings.max_image_pixels,
+            settings.max_image_side,
+            runtime.input_size,
+        )
         depth_m, intrinsics = None, None
         if query.depth_bytes is not None:
             try:
@@ -187,10 +192,10 @@ class Engine:
                     max_pixels=settings.max_image_pixels,
                     max_bytes=settings.max_body_bytes,
                 )
-                pose.check_aligned(depth_m, image.width, image.height)
+                pose.check_aligned(depth_m, width, height)
             except pose.DepthError as error:
                 raise ApiError(error.status_code, error.code, error.message) from None
-        model_input, letterbox = runtime.preprocess(image)
+        model_input, letterbox = runtime.preprocess(image, original_size=(width, height))
         times.append(time.perf_counter())
         try:
             embeddings, cached = self.text_embeddings(runtime, query.prompts)
@@ -231,8 +236,8 @@ class Engine:
         timing = {name: (times[i + 1] - times[i]) * 1000.0 for i, name in enumerate(stages)}
         attention = outputs.get("attention")
         return Outcome(
-            width=image.width,
-            height=image.height,
+            width=width,
+            height=height,
             results=results,
             text_cached=cached,
             poses=poses,

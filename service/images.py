@@ -33,8 +33,16 @@ def decode_base64_image(text: str) -> bytes:
         raise ApiError(400, "invalid_image", f"image is not valid base64: {error}") from None
 
 
-def decode_image(data: bytes, max_pixels: int, max_side: int) -> Image.Image:
-    """Bytes of an upload → an RGB image; 400 undecodable, 413 too large, 415 other formats."""
+def decode_image(
+    data: bytes, max_pixels: int, max_side: int, draft_size: int | None = None
+) -> Image.Image:
+    """Bytes of an upload → an RGB image; 400 undecodable, 413 too large, 415 other formats.
+
+    With `draft_size`, a JPEG is decoded directly at a reduced scale (DCT scaling, never below
+    `draft_size` on its longer side): the model sees a letterbox of that size anyway, and a
+    640×480 JPEG then decodes several times faster. The caller keeps the header's size for
+    mapping grasps back (see `header_size`).
+    """
     if not data:
         raise ApiError(400, "invalid_image", "the image is empty")
     try:
@@ -63,6 +71,10 @@ def decode_image(data: bytes, max_pixels: int, max_side: int) -> Image.Image:
             "unsupported_image_format",
             f"image format {image.format} is not accepted (JPEG, PNG, WebP, BMP)",
         )
+    if draft_size is not None and image.format == "JPEG":
+        scale = draft_size / max(width, height)
+        if scale < 1:
+            image.draft("RGB", (max(1, int(width * scale)), max(1, int(height * scale))))
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -70,3 +82,16 @@ def decode_image(data: bytes, max_pixels: int, max_side: int) -> Image.Image:
             return image if image.mode == "RGB" else image.convert("RGB")
     except Exception as error:  # truncated data, bad chunks, unsupported modes
         raise ApiError(400, "invalid_image", f"the image cannot be decoded: {error}") from None
+
+
+def decode_for_model(
+    data: bytes, max_pixels: int, max_side: int, input_size: int
+) -> tuple[Image.Image, int, int]:
+    """An image decoded for a model of input `input_size`, with its full (header) size."""
+    try:
+        header = Image.open(io.BytesIO(data))
+        width, height = header.size
+    except Exception:  # decode_image below gives the right error
+        width = height = 0
+    image = decode_image(data, max_pixels, max_side, draft_size=input_size)
+    return image, width or image.width, height or image.height
