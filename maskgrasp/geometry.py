@@ -241,6 +241,11 @@ def rotated_nms(
     return np.asarray(kept, dtype=np.int64)
 
 
+def _scaled_side(side: int, scale: float) -> int:
+    # At least one pixel: a 9000x10 strip would otherwise scale to a zero-height image.
+    return max(1, round(side * scale))
+
+
 @dataclass(frozen=True)
 class Letterbox:
     """An aspect-preserving resize of a `width`×`height` image into a `size`×`size` square.
@@ -262,7 +267,7 @@ class Letterbox:
         if width <= 0 or height <= 0 or size <= 0:
             raise ValueError(f"letterbox needs positive sizes, got {width}x{height} -> {size}")
         scale = size / max(width, height)
-        scaled_width, scaled_height = round(width * scale), round(height * scale)
+        scaled_width, scaled_height = _scaled_side(width, scale), _scaled_side(height, scale)
         return cls(
             width=width,
             height=height,
@@ -275,7 +280,7 @@ class Letterbox:
     @property
     def scaled_size(self) -> tuple[int, int]:
         """(width, height) of the image once scaled, before padding."""
-        return round(self.width * self.scale), round(self.height * self.scale)
+        return _scaled_side(self.width, self.scale), _scaled_side(self.height, self.scale)
 
     def to_model(self, grasps: ArrayLike) -> FloatArray:
         """Grasps in original-image pixels → model-input pixels."""

@@ -94,6 +94,8 @@ def test_letterbox_round_trip_keeps_angles() -> None:
     assert model_side[0, :2].tolist() == pytest.approx([112.0, 112.0])
     np.testing.assert_allclose(model_side[:, 4], grasps[:, 4])
     np.testing.assert_allclose(box.to_original(model_side), grasps, atol=1e-9)
+    strip = geometry.Letterbox.fit(9000, 10, 224)
+    assert strip.scaled_size == (224, 1)
 
 
 def test_gripper_limits_and_statistics() -> None:
