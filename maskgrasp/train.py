@@ -89,8 +89,17 @@ def load_recipe(path: str | Path | None, overrides: list[str] | None = None) -> 
 class StepSampler(Sampler[int]):
     """An endless, resumable order: epoch e is a seeded permutation; rank r takes its share."""
 
-    def __init__(self, size: int, batch_size: int, seed: int, rank: int, world: int, step: int):
-        self.size, self.batch_size, self.seed = size, batch_size, seed
+    def __init__(
+        self,
+        size: int,
+        batch_size: int,
+        seed: int,
+        rank: int,
+        world: int,
+        step: int,
+        dataset: Any = None,
+    ):
+        self.size, self.batch_size, self.seed, self.dataset = size, batch_size, seed, dataset
         self.rank, self.world, self.start_step = rank, world, step
 
     def __iter__(self) -> Iterator[int]:
@@ -103,6 +112,10 @@ class StepSampler(Sampler[int]):
                 # One permutation per epoch, recomputed lazily: cheap for the sizes used here.
                 if getattr(self, "_epoch", None) != epoch:
                     self._epoch, self._order = epoch, torch.randperm(self.size, generator=generator)
+                    # Another prompt of each scene next epoch (effective with workers = 0,
+                    # i.e. small scene sets; large runs never finish an epoch).
+                    if self.dataset is not None and hasattr(self.dataset, "set_epoch"):
+                        self.dataset.set_epoch(epoch)
                 yield int(self._order[within])
             position += self.world * self.batch_size
 
@@ -128,7 +141,7 @@ def make_loader(
         augment=bool(data["augment"]),
     )
     sampler = StepSampler(
-        len(dataset), batch_size, int(data["seed"]) + seed_offset, rank, world, step
+        len(dataset), batch_size, int(data["seed"]) + seed_offset, rank, world, step, dataset
     )
     workers = int(data["workers"])
     loader = DataLoader(

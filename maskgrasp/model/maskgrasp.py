@@ -186,9 +186,10 @@ class MaskGrasp(nn.Module):
             "pred_rects": rects,
             "pred_scores": scores,
             "pred_presence": presence,
-            "pred_attention": self.attention_map(rects, scores),
             "z_vis": z_vis,
         }
+        if not self.training:  # only for visualisation; ~3% of a training step otherwise
+            outputs["pred_attention"] = self.attention_map(rects, scores)
         if z_seg is not None:
             outputs["z_seg"] = z_seg
         return outputs

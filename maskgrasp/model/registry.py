@@ -64,6 +64,8 @@ def _build_maskgrasp_no_segmentation(config: dict[str, Any]) -> nn.Module:
 
 register_model("maskgrasp", _build_maskgrasp)
 register_model("maskgrasp_no_seg", _build_maskgrasp_no_segmentation)
+# The correspondence ablation differs only in its loss weight; the name labels its checkpoints.
+register_model("maskgrasp_no_cor", _build_maskgrasp)
 
 
 def config_dict(model: nn.Module) -> dict[str, Any]:

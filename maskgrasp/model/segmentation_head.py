@@ -24,9 +24,7 @@ class SegmentationHead(nn.Module):
         self.foreground = nn.Conv2d(config.segmentation_channels, 1, 1)
         self.embedding = nn.Conv2d(config.segmentation_channels, config.instance_embedding_dim, 1)
 
-    def forward(
-        self, taps: list[torch.Tensor]
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(self, taps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         _, c8, c16, c32 = taps
         features = self.neck(c8, c16, c32)  # F^seg [B,Cs,S/8,S/8]
         foreground_logits = self.foreground(features).squeeze(1)  # [B,S/8,S/8]
