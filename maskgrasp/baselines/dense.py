@@ -39,7 +39,7 @@ TIE_BREAK_STEP = 1e-15
 
 @dataclass
 class DenseDecodeConfig:
-    """How dense maps become rectangles; shared by every dense baseline's config."""
+    """How dense maps become rectangles (and the loss weight); base of every baseline's config."""
 
     input_size: int = 224
     num_grasps: int = 32
@@ -49,6 +49,10 @@ class DenseDecodeConfig:
     # (GR-ConvNet clips and scales by half the output size).
     width_fraction: float = 0.5
     jaw_ratio: float = 0.5
+    # Training only: weight of the presence BCE next to the four map losses. The map losses
+    # are means over mostly-empty pixels (~1e-2), so at weight 1 the presence head's gradient
+    # would dominate the shared features the grasp maps are learned from.
+    presence_loss_weight: float = 0.1
 
     @property
     def width_scale(self) -> float:

@@ -10,7 +10,8 @@ map that lights up a distractor is wrong and the prompt has to pick the object:
   where centre regions overlap the later grasp wins, as GR-ConvNet's loader overwrites.
 
 The loss is the sum of the four smooth-L1 map losses (mean over pixels) and the binary
-cross-entropy of the presence logit against `gt_present`. Absent prompts have no grasps, so
+cross-entropy of the presence logit against `gt_present`, weighted by the config's
+`presence_loss_weight` (0.1). Absent prompts have no grasps, so
 their maps are all zero: the model must keep quiet for them.
 
 The trainer calls ``model.compute_losses(outputs, batch)`` with the outputs of
@@ -95,14 +96,15 @@ def dense_grasp_losses(
 
 
 class DenseGraspLossMixin:
-    """Gives a dense baseline the trainer's hook; the class must have `config.width_scale`."""
+    """The trainer's hook; the config needs `width_scale` and `presence_loss_weight`."""
 
     config: Any
 
     def compute_losses(
         self, outputs: dict[str, Tensor], batch: dict[str, Any]
     ) -> dict[str, Tensor]:
-        return dense_grasp_losses(outputs, batch, self.config.width_scale)
+        config = self.config
+        return dense_grasp_losses(outputs, batch, config.width_scale, config.presence_loss_weight)
 
 
 if __name__ == "__main__":

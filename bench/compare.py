@@ -1,0 +1,360 @@
+"""The comparison benchmark: every model's accuracy, size, FLOPs and latency on this machine.
+
+    python -m bench.compare [--manifest configs/compare.toml] [--quick]
+        [--results-dir results] [--markdown docs/results.md]
+
+The manifest lists the test folders (Seen, Unseen) and the models: name, label, group (main,
+ablation or baseline), checkpoint, optional exported folder, and the paper row it stands in for.
+In one process, with the same threads for all (torch.set_num_threads(2), onnxruntime
+intra_op 2), it measures for each model:
+
+* top-1 success on Seen and Unseen and H with 95% bootstrap intervals (maskgrasp.evaluate);
+  the false-grasp rate on absent prompts and the success on present prompts at the presence
+  threshold (the exported card's calibration, else 0.5);
+* trainable / frozen / total parameters (text encoder excluded), GFLOPs per 224 forward
+  (FlopCounterMode: a multiply-add is 2 FLOPs), batch-1 median latency of the grasp network in
+  PyTorch eager (inference_mode) and in onnxruntime (the exported folder's two graphs, or a
+  fresh export when the manifest gives none), after warm-up runs.
+
+Sanity rows come with every table: a random grasp anywhere, a random grasp on the target's
+mask (oracle object), and the `shuffle_prompts` model with every prompt swapped for another.
+It writes results/compare.json, results/<name>.json and docs/results.md (generated: do not
+edit by hand). `--quick` takes a few prompts and a few latency runs, for tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import tempfile
+import time
+import tomllib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench import compare_report
+
+THREADS = 2
+DEFAULT_MANIFEST = Path("configs/compare.toml")
+LATENCY_TEXT_TOKENS = 12  # a typical instruction ("pick up the red mug by its handle.") + CLS/SEP
+
+
+@dataclass
+class Entry:
+    name: str
+    label: str
+    group: str  # main | ablation | baseline
+    checkpoint: str
+    exported: str = ""
+    paper_row: str = ""
+    shuffle_prompts: bool = False
+
+
+def load_manifest(path: Path) -> tuple[dict[str, Any], list[Entry]]:
+    with path.open("rb") as handle:
+        manifest = tomllib.load(handle)
+    root = path.resolve().parent
+    entries = []
+    for row in manifest.get("model", []):
+        entry = Entry(**row)
+        if entry.group not in ("main", "ablation", "baseline"):
+            raise ValueError(f"{entry.name}: group must be main, ablation or baseline")
+        entries.append(entry)
+    data = dict(manifest.get("data", {}))
+    for key in ("seen", "unseen"):
+        if key not in data:
+            raise ValueError(f"{path}: [data] needs `{key}` (a test folder)")
+    data["base"] = str(root)
+    return data, entries
+
+
+def resolve(base: str, value: str) -> Path:
+    """Manifest paths are relative to the working directory, else to the manifest's folder."""
+    path = Path(value)
+    if path.is_absolute() or path.exists():
+        return path
+    return Path(base) / path
+
+
+# ------------------------------------------------------------------ speed and size
+def measure_model(model: Any, exported: Path | None, runs: int, warmup: int) -> dict[str, Any]:
+    """Parameters, GFLOPs, eager and onnxruntime batch-1 latency of the grasp network."""
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from maskgrasp.model.registry import count_parameters
+
+    size, text_dim = int(model.config.input_size), int(model.config.text_dim)
+    generator = torch.Generator().manual_seed(0)
+    image = torch.randn(1, 3, size, size, generator=generator)
+    tokens = torch.randn(1, LATENCY_TEXT_TOKENS, text_dim, generator=generator)
+    mask = torch.ones(1, LATENCY_TEXT_TOKENS)
+
+    def forward() -> None:
+        model.decode(model.encode_image(image), tokens, mask)
+
+    with torch.inference_mode():
+        counter = FlopCounterMode(display=False)
+        with counter:
+            forward()
+        eager = _median_ms(forward, runs, warmup)
+    counts = count_parameters(model)["total"]
+    onnx = measure_onnxruntime(model, exported, image, tokens, mask, runs, warmup)
+    return {
+        "params": counts,
+        "gflops": counter.get_total_flops() / 1e9,
+        "input_size": size,
+        "latency_ms": {"eager": eager, "onnxruntime": onnx["ms"]},
+        "onnx_source": onnx["source"],
+    }
+
+
+def _median_ms(function: Any, runs: int, warmup: int) -> float:
+    for _ in range(warmup):
+        function()
+    times = []
+    for _ in range(runs):
+        started = time.perf_counter()
+        function()
+        times.append((time.perf_counter() - started) * 1000)
+    return float(statistics.median(times))
+
+
+def measure_onnxruntime(
+    model: Any, exported: Path | None, image: Any, tokens: Any, mask: Any, runs: int, warmup: int
+) -> dict[str, Any]:
+    import onnxruntime as ort
+
+    with tempfile.TemporaryDirectory(prefix="compare-onnx-") as scratch:
+        if exported is not None and (exported / "grasp_decoder.onnx").is_file():
+            folder, source = exported, str(exported)
+        else:
+            folder, source = Path(scratch), "exported on the fly by bench.compare"
+            _export_grasp_graphs(model, image, tokens, mask, folder)
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = THREADS
+        options.inter_op_num_threads = 1
+        providers = ["CPUExecutionProvider"]
+        encoder = ort.InferenceSession(
+            str(folder / "image_encoder.onnx"), options, providers=providers
+        )
+        decoder = ort.InferenceSession(
+            str(folder / "grasp_decoder.onnx"), options, providers=providers
+        )
+        feature_names = [output.name for output in encoder.get_outputs()]
+        image_array, tokens_array = image.numpy(), tokens.numpy()
+        mask_array = mask.numpy().astype(np.float32)
+
+        def run() -> None:
+            features = encoder.run(None, {"image": image_array})
+            inputs = dict(zip(feature_names, features, strict=True))
+            inputs.update(text_tokens=tokens_array, text_mask=mask_array)
+            decoder.run(None, inputs)
+
+        return {"ms": _median_ms(run, runs, warmup), "source": source}
+
+
+def _export_grasp_graphs(model: Any, image: Any, tokens: Any, mask: Any, folder: Path) -> None:
+    import torch
+
+    from export import graphs
+
+    with torch.inference_mode():
+        features = model.encode_image(image)
+        names = sorted(features)
+        keys = graphs.decoder_output_keys(model.decode(features, tokens, mask))
+    features = {name: value.clone() for name, value in features.items()}
+    graphs.export_image_encoder(model, names, image, folder / "image_encoder.onnx")
+    graphs.export_grasp_decoder(
+        model, names, keys, features, tokens, mask, folder / "grasp_decoder.onnx"
+    )
+
+
+# ------------------------------------------------------------------ accuracy
+def test_sets(data: dict[str, Any]) -> dict[str, Any]:
+    from maskgrasp.data.dataset import GraspAnythingDataset
+
+    seen, unseen = resolve(data["base"], data["seen"]), resolve(data["base"], data["unseen"])
+    if seen == unseen:  # one folder, split by category
+        return {name: GraspAnythingDataset(seen, split=name) for name in ("seen", "unseen")}
+    return {"seen": GraspAnythingDataset(seen), "unseen": GraspAnythingDataset(unseen)}
+
+
+def score(
+    predictor: Any, datasets: dict[str, Any], calibration: dict[str, float], limit: int | None
+) -> dict[str, Any]:
+    """Per-split summaries (maskgrasp.evaluate), H with its interval, absent-target figures."""
+    from maskgrasp.evaluate import collect_records, harmonic_interval, summarise
+    from maskgrasp.metrics import bootstrap_interval, harmonic_mean
+
+    threshold = float(calibration.get("presence_threshold", 0.5))
+    temperature = float(calibration.get("presence_temperature", 1.0))
+    records = {
+        name: collect_records(predictor, dataset, limit=limit) for name, dataset in datasets.items()
+    }
+    report: dict[str, Any] = {
+        name: summarise(rows, threshold, temperature) for name, rows in records.items()
+    }
+    seen, unseen = report["seen"]["success"], report["unseen"]["success"]
+    if seen is not None and unseen is not None:
+        report["H"] = harmonic_mean(seen, unseen)
+        report["H_ci95"] = harmonic_interval(records["seen"], records["unseen"])
+    pooled = [row for rows in records.values() for row in rows]
+    said = 1 / (1 + np.exp(-np.array([r.presence for r in pooled]) / temperature)) >= threshold
+    present = np.array([r.present for r in pooled])
+    gated = np.array([r.success for r in pooled])[present] & said[present]
+    false_grasp = said[~present].astype(float)
+    report["absent"] = {
+        "presence_threshold": threshold,
+        "n_absent": int((~present).sum()),
+        "false_grasp_rate": float(false_grasp.mean()) if len(false_grasp) else None,
+        "false_grasp_rate_ci95": list(bootstrap_interval(false_grasp))
+        if len(false_grasp)
+        else None,
+        "n_present": int(present.sum()),
+        "success_at_threshold": float(gated.mean()) if len(gated) else None,
+        "success_at_threshold_ci95": list(bootstrap_interval(gated)) if len(gated) else None,
+    }
+    return report
+
+
+def calibration_of(exported: Path | None) -> dict[str, float]:
+    card = exported / "card.json" if exported else None
+    if card is not None and card.is_file():
+        values = json.loads(card.read_text()).get("calibration") or {}
+        return {k: float(v) for k, v in values.items() if isinstance(v, (int, float))}
+    return {"presence_threshold": 0.5, "presence_temperature": 1.0}
+
+
+def training_budget(checkpoint: dict[str, Any]) -> dict[str, Any]:
+    recipe = checkpoint.get("recipe") or {}
+    train = recipe.get("train") or {}
+    return {
+        "steps": checkpoint.get("step", train.get("steps")),
+        "batch_size": train.get("batch_size"),
+        "segmentation_steps": checkpoint.get("segmentation_steps", 0),
+        "data": checkpoint.get("data"),
+    }
+
+
+def benchmark_info(data: dict[str, Any]) -> dict[str, Any]:
+    info = {}
+    for split in ("seen", "unseen"):
+        path = resolve(data["base"], data[split]) / "benchmark.json"
+        info[split] = json.loads(path.read_text()) if path.is_file() else {"folder": data[split]}
+    return info
+
+
+# ------------------------------------------------------------------ main
+def run(
+    manifest: Path, quick: bool, results_dir: Path, markdown: Path, limit: int | None
+) -> dict[str, Any]:
+    import onnxruntime as ort
+    import torch
+
+    from maskgrasp.baselines.sanity import RandomGraspAnywhere, RandomGraspOnTarget, ShuffledPrompts
+    from maskgrasp.evaluate import CheckpointPredictor
+
+    torch.set_num_threads(THREADS)
+    data, entries = load_manifest(manifest)
+    runs, warmup = (5, 2) if quick else (50, 10)
+    limit = limit if limit is not None else (8 if quick else None)
+    datasets = test_sets(data)
+    started = time.time()
+    rows: list[dict[str, Any]] = []
+    for entry in entries:
+        checkpoint_path = resolve(data["base"], entry.checkpoint)
+        exported = resolve(data["base"], entry.exported) if entry.exported else None
+        print(f"[compare] {entry.name}: {checkpoint_path}", file=sys.stderr)
+        predictor = CheckpointPredictor(checkpoint_path)
+        checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
+        calibration = calibration_of(exported)
+        row = {
+            **asdict(entry),
+            "model_name": checkpoint["model_name"],
+            "training": training_budget(checkpoint),
+            "calibration": calibration,
+            **measure_model(predictor.model, exported, runs, warmup),
+            "accuracy": score(predictor, datasets, calibration, limit),
+        }
+        rows.append(row)
+        if entry.shuffle_prompts:
+            shuffled = {name: ShuffledPrompts(dataset) for name, dataset in datasets.items()}
+            rows.append(
+                {
+                    "name": f"{entry.name}_shuffled_prompts",
+                    "label": f"{entry.label}, shuffled prompts",
+                    "group": "sanity",
+                    "accuracy": score(predictor, shuffled, calibration, limit),
+                }
+            )
+    for name, label, sanity_predictor in (
+        ("random_anywhere", "Random grasp anywhere", RandomGraspAnywhere(seed=0)),
+        (
+            "random_on_target",
+            "Random grasp on the target's mask (oracle object)",
+            RandomGraspOnTarget(seed=0),
+        ),
+    ):
+        accuracy = score(sanity_predictor, datasets, {"presence_threshold": 0.5}, limit)
+        rows.append({"name": name, "label": label, "group": "sanity", "accuracy": accuracy})
+
+    results = {
+        "generated_by": "python -m bench.compare" + (" --quick" if quick else ""),
+        "quick": quick,
+        "manifest": str(manifest),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "seconds": time.time() - started,
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "torch": torch.__version__,
+            "onnxruntime": ort.__version__,
+            "threads": THREADS,
+            "latency_runs": runs,
+            "warmup_runs": warmup,
+        },
+        "prompt_limit_per_split": limit,
+        "benchmark": benchmark_info(data),
+        "models": rows,
+    }
+    results_dir.mkdir(parents=True, exist_ok=True)
+    (results_dir / "compare.json").write_text(json.dumps(results, indent=2) + "\n")
+    for row in rows:
+        (results_dir / f"{row['name']}.json").write_text(json.dumps(row, indent=2) + "\n")
+    markdown.parent.mkdir(parents=True, exist_ok=True)
+    markdown.write_text(compare_report.render(results))
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m bench.compare", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("--manifest", type=Path, default=DEFAULT_MANIFEST)
+    parser.add_argument("--quick", action="store_true", help="few prompts, few latency runs")
+    parser.add_argument("--limit", type=int, help="at most N prompts per split")
+    parser.add_argument("--results-dir", type=Path, default=Path("results"))
+    parser.add_argument("--markdown", type=Path, default=Path("docs/results.md"))
+    args = parser.parse_args(argv)
+    results = run(args.manifest, args.quick, args.results_dir, args.markdown, args.limit)
+    print(
+        json.dumps(
+            {
+                "results": str(args.results_dir / "compare.json"),
+                "markdown": str(args.markdown),
+                "seconds": round(results["seconds"], 1),
+            }
+        )
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

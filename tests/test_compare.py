@@ -1,0 +1,181 @@
+"""Tests of the comparison benchmark (bench/compare.py) and its figure (bench/figure.py).
+
+On real parts: two tiny generated test folders (maskgrasp.data.synth), random-init checkpoints of
+GG-CNN + text and a small MaskGrasp saved like the trainer saves them, the real text encoder,
+and ``python -m bench.compare --quick`` run as a subprocess. Run:
+``python -m pytest -q tests/test_compare.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from bench.compare_report import PAPER_TABLE_1
+from maskgrasp.model.registry import build_model, config_dict
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SMALL_MASKGRASP = {
+    "input_size": 128,
+    "pretrained_backbone": False,
+    "num_proposals": 16,
+    "proposal_channels": 32,
+    "segmentation_channels": 16,
+    "model_dim": 32,
+    "num_heads": 2,
+}
+
+
+def save_checkpoint(name: str, config: dict, path: Path) -> None:
+    torch.manual_seed(0)
+    model = build_model(name, config).eval()
+    recipe = {"train": {"steps": 3, "batch_size": 2}, "data": {"seed": 0}}
+    torch.save(
+        {
+            "model_name": name,
+            "config": config_dict(model),
+            "state_dict": model.state_dict(),
+            "step": 3,
+            "recipe": recipe,
+            "text_encoder": {},
+        },
+        path,
+    )
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("compare")
+    for split, seed in (("seen", 11), ("unseen", 12)):
+        subprocess.run(
+            [sys.executable, "-m", "maskgrasp.data.synth", "--out", str(root / split)]
+            + ["--scenes", "3", "--seed", str(seed), "--split", split],
+            check=True,
+            cwd=REPO_ROOT,
+            capture_output=True,
+        )
+    save_checkpoint("ggcnn_text", {"input_size": 128}, root / "ggcnn.pt")
+    save_checkpoint("maskgrasp", SMALL_MASKGRASP, root / "maskgrasp.pt")
+    (root / "compare.toml").write_text(
+        f"""
+[data]
+seen = "{root / "seen"}"
+unseen = "{root / "unseen"}"
+
+[[model]]
+name = "ggcnn_text"
+label = "GG-CNN + text"
+group = "baseline"
+checkpoint = "ggcnn.pt"
+paper_row = "GG-CNN + CLIP"
+
+[[model]]
+name = "maskgrasp"
+label = "MaskGrasp (ours)"
+group = "main"
+checkpoint = "maskgrasp.pt"
+paper_row = "MaskGrasp + BERT"
+shuffle_prompts = true
+"""
+    )
+    return root
+
+
+def test_quick_comparison_writes_results_and_markdown(workspace: Path) -> None:
+    results_dir, markdown = workspace / "results", workspace / "results.md"
+    completed = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bench.compare",
+            "--quick",
+            "--manifest",
+            str(workspace / "compare.toml"),
+        ]
+        + ["--results-dir", str(results_dir), "--markdown", str(markdown)],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert completed.returncode == 0, completed.stderr[-3000:]
+    results = json.loads((results_dir / "compare.json").read_text())
+    names = [row["name"] for row in results["models"]]
+    assert names == [
+        "ggcnn_text",
+        "maskgrasp",
+        "maskgrasp_shuffled_prompts",
+        "random_anywhere",
+        "random_on_target",
+    ]
+    for name in names:
+        assert (results_dir / f"{name}.json").is_file()
+    assert results["machine"]["threads"] == 2 and results["quick"] is True
+
+    by_name = {row["name"]: row for row in results["models"]}
+    for name in ("ggcnn_text", "maskgrasp"):
+        row = by_name[name]
+        assert row["params"]["total"] == sum(
+            p.numel() for p in build_model(name, row_config(workspace, name)).parameters()
+        )
+        assert row["gflops"] > 0
+        assert row["latency_ms"]["eager"] > 0 and row["latency_ms"]["onnxruntime"] > 0
+        assert row["onnx_source"] == "exported on the fly by bench.compare"
+        assert row["training"]["steps"] == 3 and row["training"]["batch_size"] == 2
+    for row in results["models"]:
+        accuracy = row["accuracy"]
+        for split in ("seen", "unseen"):
+            summary = accuracy[split]
+            assert 0 < summary["n"] <= 8
+            low, high = summary["success_ci95"]
+            assert 0.0 <= low <= summary["success"] <= high <= 1.0
+        assert 0.0 <= accuracy["H"] <= 1.0 and len(accuracy["H_ci95"]) == 2
+        assert accuracy["absent"]["n_absent"] > 0
+    # The oracle knows where the object is and whether it is there.
+    oracle = by_name["random_on_target"]["accuracy"]["absent"]
+    assert oracle["false_grasp_rate"] == 0.0
+
+    text = markdown.read_text()
+    assert "QUICK RUN" in text
+    for heading in (
+        "## Table 1 on our benchmark",
+        "## Ablations on our benchmark",
+        "## Absent targets",
+    ):
+        assert heading in text
+    for row_name, *_ in PAPER_TABLE_1:
+        assert row_name in text
+    assert "0.479 ⚠" in text  # MaskGrasp + CLIP: printed H 0.45, 2SU/(S+U) = 0.479
+    assert "oracle object" in text and "shuffled prompts" in text
+    assert "[" in text.split("## Table 1 on our benchmark")[1].split("\n")[4]  # intervals shown
+
+
+def row_config(workspace: Path, name: str) -> dict:
+    path = workspace / ("ggcnn.pt" if name == "ggcnn_text" else "maskgrasp.pt")
+    return torch.load(path, map_location="cpu", weights_only=False)["config"]
+
+
+def test_figure_draws_each_models_top_grasp(workspace: Path) -> None:
+    output = workspace / "comparison.png"
+    completed = subprocess.run(
+        [sys.executable, "-m", "bench.figure", "--manifest", str(workspace / "compare.toml")]
+        + ["--out", str(output), "--scenes", "2"],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert completed.returncode == 0, completed.stderr[-3000:]
+    from PIL import Image
+
+    with Image.open(output) as picture:
+        width, height = picture.size
+        colours = len(set(picture.convert("RGB").getdata()))
+    # Two rows of panels (ground truth + two models), not a blank canvas.
+    assert width > 600 and height > 300
+    assert colours > 1000
