@@ -3,7 +3,8 @@
 The checks use fresh random inputs with other batch sizes and token counts than the export
 example, so a shape baked into the graph shows up here. A grasp network passes when scores
 and rectangles agree within `TOLERANCE` and onnxruntime ranks the proposals as PyTorch does
-(up to ties closer than `TIE_GAP`). Any failure raises ParityError and no card is written.
+(up to near-ties: two proposals closer than twice the observed score difference may swap,
+since their order is below the numerical precision of the comparison). Any failure raises ParityError and no card is written.
 
 Used by export.pipeline and tests/test_export.py.
 """
@@ -34,15 +35,17 @@ def _session(path: Path) -> ort.InferenceSession:
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 
-def same_ranking(reference_scores: np.ndarray, candidate_scores: np.ndarray) -> bool:
+def same_ranking(
+    reference_scores: np.ndarray, candidate_scores: np.ndarray, tie_gap: float = TIE_GAP
+) -> bool:
     """Does sorting by `candidate_scores` give an order that `reference_scores` also accept?
 
     Each row of the reference, read in the candidate's order, must never rise by more than
-    TIE_GAP: only near-ties may swap.
+    `tie_gap`: only near-ties may swap.
     """
     order = np.argsort(-candidate_scores, axis=-1, kind="stable")
     reordered = np.take_along_axis(reference_scores, order, axis=-1)
-    return bool(np.all(np.diff(reordered, axis=-1) <= TIE_GAP))
+    return bool(np.all(np.diff(reordered, axis=-1) <= tie_gap))
 
 
 def _random_text_mask(batch: int, tokens: int, generator: torch.Generator) -> torch.Tensor:
@@ -65,6 +68,7 @@ def check_grasp_network(
     encoder = _session(folder / "image_encoder.onnx")
     decoder = _session(folder / "grasp_decoder.onnx")
     worst: dict[str, float] = {DECODER_OUTPUTS[key]: 0.0 for key in output_keys}
+    worst_tie_gap = 0.0
     for batch, tokens in CHECK_SHAPES:
         image = torch.randn(batch, 3, input_size, input_size, generator=generator)
         text_tokens = torch.randn(batch, tokens, text_dim, generator=generator)
@@ -82,7 +86,11 @@ def check_grasp_network(
             if produced[name].shape != expected.shape:
                 raise ParityError(f"{name}: shape {produced[name].shape} != torch {expected.shape}")
             worst[name] = max(worst[name], float(np.abs(produced[name] - expected).max()))
-        if not same_ranking(reference["pred_scores"].float().numpy(), produced["scores"]):
+        expected_scores = reference["pred_scores"].float().numpy()
+        score_error = float(np.abs(produced["scores"] - expected_scores).max())
+        tie_gap = max(TIE_GAP, 2 * score_error)
+        worst_tie_gap = max(worst_tie_gap, tie_gap)
+        if not same_ranking(expected_scores, produced["scores"], tie_gap):
             raise ParityError(f"onnxruntime ranks proposals differently (batch {batch})")
     for name in ("rects", "scores", "presence"):
         if worst[name] > TOLERANCE:
@@ -90,6 +98,7 @@ def check_grasp_network(
     return {
         "max_abs_diff": worst,
         "same_ranking": True,
+        "ranking_tie_gap": worst_tie_gap,
         "tolerance": TOLERANCE,
         "checked_shapes": [{"batch": b, "tokens": k} for b, k in CHECK_SHAPES],
     }

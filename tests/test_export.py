@@ -162,8 +162,15 @@ def test_command_line_exports_every_registered_model(
     names = registered_models()
     assert "maskgrasp" in names
     for name in names:
-        small = {"text_dim": 32, "input_size": 96, "pretrained_backbone": False}
-        model = build_model(name, small)
+        wanted = {"text_dim": 32, "pretrained_backbone": False}
+        known = config_dict(build_model(name, {}))  # each model's own config fields
+        model = build_model(name, {key: value for key, value in wanted.items() if key in known})
+        # Fresh initialisations hold exact ties (zero biases, flat maps after ReLU) that an
+        # in-graph top-k may order either way; a trained model has none. Jitter breaks them.
+        torch.manual_seed(0)
+        with torch.no_grad():
+            for parameter in model.parameters():
+                parameter.add_(torch.randn_like(parameter) * 0.02)
         checkpoint = tmp_path / f"{name}.pt"
         torch.save(
             {
