@@ -123,6 +123,28 @@ class StepSampler(Sampler[int]):
         return sys.maxsize
 
 
+class CachedItems(torch.utils.data.Dataset):
+    """Keeps each rendered (epoch, scene) item: for small scene sets without augmentation."""
+
+    def __init__(self, dataset: SyntheticSceneDataset):
+        self.dataset = dataset
+        self.epoch = 0
+        self.items: dict[tuple[int, int], dict[str, Any]] = {}
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+        self.dataset.set_epoch(epoch)
+
+    def __getitem__(self, position: int) -> dict[str, Any]:
+        key = (self.epoch, position)
+        if key not in self.items:
+            self.items[key] = self.dataset[position]
+        return self.items[key]
+
+
 def make_loader(
     recipe: dict[str, Any],
     input_size: int,
@@ -140,6 +162,10 @@ def make_loader(
         input_size=input_size,
         augment=bool(data["augment"]),
     )
+    if data.get("cache_items", False):
+        if bool(data["augment"]) or int(data["workers"]) > 0:
+            raise ValueError("data.cache_items needs augment = false and workers = 0")
+        dataset = CachedItems(dataset)  # type: ignore[assignment]
     sampler = StepSampler(
         len(dataset), batch_size, int(data["seed"]) + seed_offset, rank, world, step, dataset
     )
