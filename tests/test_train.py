@@ -1,0 +1,91 @@
+"""A short real training run lifts the success rate on its scenes; runs resume where they stopped.
+
+python -m pytest tests/test_train.py -q      (~1-3 minutes on 2 cores)
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from maskgrasp.data.synth import generate_folder
+from maskgrasp.evaluate import evaluate
+from maskgrasp.model.registry import build_model, config_dict
+from maskgrasp.train import load_recipe, train
+
+REPO = Path(__file__).resolve().parents[1]
+SMOKE = REPO / "configs" / "smoke.toml"
+
+
+@pytest.fixture(scope="module")
+def smoke_scenes(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The 32 scenes the smoke recipe trains on (seed 0, seen), written to disk."""
+    folder = tmp_path_factory.mktemp("smoke_scenes")
+    generate_folder(folder, scenes=32, seed=0, split="seen", workers=1)
+    return folder
+
+
+def test_smoke_training_lifts_success(tmp_path: Path, smoke_scenes: Path) -> None:
+    recipe = load_recipe(SMOKE, [f"run.out_dir={tmp_path / 'run'}"])
+    torch.manual_seed(0)
+    untrained = build_model(recipe["model"]["name"], recipe["model"]["config"])
+    before_path = tmp_path / "untrained.pt"
+    torch.save(
+        {
+            "model_name": "maskgrasp",
+            "config": config_dict(untrained),
+            "state_dict": untrained.state_dict(),
+            "step": 0,
+            "text_encoder": {"name": "all-MiniLM-L6-v2", "max_tokens": 32},
+        },
+        before_path,
+    )
+    before = evaluate(smoke_scenes, checkpoint=str(before_path), split="seen")
+
+    final = train(recipe)
+    after = evaluate(smoke_scenes, checkpoint=str(final), split="seen")
+    assert before["n"] == after["n"] > 100
+    assert after["success"] >= 0.15, after
+    assert after["success"] >= before["success"] + 0.10, (before["success"], after["success"])
+    assert after["seen"]["success_top5"] >= after["success"]
+
+    checkpoint = torch.load(final, map_location="cpu", weights_only=False)
+    assert final.stat().st_size < 16 * 2**20
+    assert checkpoint["step"] == recipe["train"]["steps"]
+    assert checkpoint["config"]["input_size"] == 128
+    assert checkpoint["text_encoder"]["dim"] == 384
+    assert not any(key.startswith("text") and "encoder" in key for key in checkpoint["state_dict"])
+    log = [
+        json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()
+    ]
+    assert {row["stage"] for row in log} == {"segmentation", "grasp"}
+    assert all(torch.isfinite(torch.tensor(row["loss"])) for row in log)
+
+
+def test_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    small = [
+        f"run.out_dir={out}",
+        "segmentation.steps=2",
+        "train.log_every=1",
+        "train.checkpoint_every=1",
+        "data.num_scenes=4",
+        "train.batch_size=2",
+        "segmentation.batch_size=2",
+    ]
+    train(load_recipe(SMOKE, [*small, "train.steps=2"]))
+    first = torch.load(out / "last.pt", map_location="cpu", weights_only=False)
+    assert (first["stage"], first["step"]) == ("grasp", 2)
+    assert {"optimizer", "rng", "recipe", "config"} <= set(first)
+    train(load_recipe(SMOKE, [*small, "train.steps=4"]))
+    resumed = torch.load(out / "last.pt", map_location="cpu", weights_only=False)
+    assert (resumed["stage"], resumed["step"]) == ("grasp", 4)
+    steps = [
+        json.loads(line)["step"]
+        for line in (out / "metrics.jsonl").read_text().splitlines()
+        if json.loads(line)["stage"] == "grasp"
+    ]
+    assert steps == [1, 2, 3, 4]  # no grasp step was run twice
