@@ -10,8 +10,15 @@ Modes: a closed-loop concurrency sweep (default 1,2,4,8,16) with cached (one rep
 and/or unique prompts; a multi-prompt run (1,2,4,8 prompts per request, concurrency 1) giving
 the cost of each extra prompt; an open-loop fixed-rate run (`--rate R --duration S`); and an
 overload burst (`--overload`). Warm-up requests are never counted. `--direct-model DIR` also
-times the raw ONNX graphs and the text stage, after the server has stopped.
+times the raw ONNX graphs and the text stage, after the server has stopped, and prints the
+figures the targets ask for side by side.
 Writes load.json, load.md and load.png to `--out` (default results/load/).
+
+The overload burst sends each request on its own connection with a minimal HTTP/1.1 client
+(h11 over asyncio streams), as that many separate clients would: httpx's connection pool
+spends seconds of client CPU dispatching 160 simultaneous requests (measured here: 503 p95
+0.6-4.8 s against a server that answers 503 at once, 56 ms with one connection per request),
+which would time the load generator instead of the service.
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import h11
 import httpx
 import numpy as np
 from PIL import Image, ImageDraw
@@ -126,6 +134,60 @@ async def timed_post(client: AsyncGraspClient, body: PreparedRequest) -> Sample:
     if response.status_code == 200:
         timing = response.json().get("timing_ms")
     return Sample(response.status_code, latency, timing)
+
+
+@dataclass(frozen=True)
+class RawRequest:
+    """One POST /grasp as h11 request headers and body bytes, built once for a burst."""
+
+    host: str
+    port: int
+    headers: list[tuple[bytes, bytes]]
+    body: bytes
+
+
+def raw_request(url: str, body: PreparedRequest, headers: dict[str, str]) -> RawRequest:
+    """Encoded by httpx exactly as the client would send it (multipart or JSON)."""
+    encoding: dict[str, Any] = (
+        {"json": body.json} if body.json is not None else {"data": body.data, "files": body.files}
+    )
+    request = httpx.Request("POST", url.rstrip("/") + "/grasp", headers=headers, **encoding)
+    content = request.read()
+    return RawRequest(request.url.host, request.url.port or 80, list(request.headers.raw), content)
+
+
+async def raw_post(request: RawRequest) -> Sample:
+    """The request on a fresh connection, timed from connecting to the end of the answer."""
+    start = time.perf_counter()
+    writer = None
+    try:
+        reader, writer = await asyncio.open_connection(request.host, request.port)
+        connection = h11.Connection(h11.CLIENT)
+        head = h11.Request(method="POST", target="/grasp", headers=request.headers)
+        writer.write(
+            connection.send(head)
+            + connection.send(h11.Data(data=request.body))
+            + connection.send(h11.EndOfMessage())
+        )
+        status, payload = 0, b""
+        while True:
+            event = connection.next_event()
+            if event is h11.NEED_DATA:
+                connection.receive_data(await reader.read(65536))
+            elif isinstance(event, h11.Response):
+                status = event.status_code
+            elif isinstance(event, h11.Data):
+                payload += event.data
+            elif isinstance(event, h11.EndOfMessage | h11.ConnectionClosed):
+                break
+    except (OSError, h11.ProtocolError):
+        return Sample(0, (time.perf_counter() - start) * 1000, None)
+    finally:
+        if writer is not None:
+            writer.close()
+    latency = (time.perf_counter() - start) * 1000
+    timing = json.loads(payload).get("timing_ms") if status == 200 else None
+    return Sample(status, latency, timing)
 
 
 async def closed_loop(
@@ -233,10 +295,11 @@ async def run_overload(
     single, single_wall = await closed_loop(client, lambda index: body, 1, args.requests)
     single_p50 = percentile([s.latency_ms for s in single if s.status == 200], 50)
     burst_size = max(args.concurrency)
+    request = raw_request(client.base_url, body, client.headers)
     samples: list[Sample] = []
     start = time.perf_counter()
     for _ in range(args.waves):
-        samples += await asyncio.gather(*(timed_post(client, body) for _ in range(burst_size)))
+        samples += await asyncio.gather(*(raw_post(request) for _ in range(burst_size)))
     summary = summarise(
         samples, time.perf_counter() - start, mode="overload", concurrency=burst_size
     )

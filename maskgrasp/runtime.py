@@ -153,6 +153,9 @@ class GraspRuntime:
         options.inter_op_num_threads = 1
         options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        # Idle pool threads sleep instead of spinning: a spinning thread takes the core the
+        # service's event loop needs to accept and shed requests while the model runs.
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         path = self.folder / file_name
         try:
             return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])

@@ -2,14 +2,15 @@
 
 The lifespan starts loading the model in a thread (the server answers /healthz at once and
 /readyz with 503 until the model is verified, loaded and warmed up) and, at shutdown, waits for
-the inferences in flight. Routers: grasp, health, model, metrics, plus the demo page and
-visualize routers of service/routers/. ``create_app_from_env`` is uvicorn's factory for
+the inferences in flight. Routers: grasp, visualize, health, model, metrics and the demo page. Middleware, outermost
+first: CORS (when configured), ServiceMiddleware (request id, metrics, API key, body limit, the
+JSON 500 for anything unexpected) and AdmissionMiddleware (503 before the body is read).
+``create_app_from_env`` is uvicorn's factory for
 ``python -m service`` (several workers need an import string).
 """
 
 from __future__ import annotations
 
-import importlib.util
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -18,11 +19,12 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 
+from service.admission import AdmissionMiddleware
 from service.engine import Engine
 from service.errors import install_error_handlers
 from service.metrics import ServiceMetrics
 from service.middleware import ServiceMiddleware
-from service.routers import grasp, health, metrics, model
+from service.routers import grasp, health, metrics, model, page, visualize
 from service.schemas import GraspJsonRequest
 from service.settings import Settings
 
@@ -33,18 +35,7 @@ Grasp convention: maskgrasp/geometry.py's module docstring. Every error answers
 `{"error": {"code": "...", "message": "..."}}`. Limits, thresholds and auth are configured with
 MASKGRASP_* environment variables (service/settings.py).
 """
-# Routers other engineers own; included when their module is there.
-OPTIONAL_ROUTERS = ["service.routers.visualize", "service.routers.page"]
-
 logger = logging.getLogger("service")
-
-
-def _optional_routers() -> list[Any]:
-    routers = []
-    for module_name in OPTIONAL_ROUTERS:
-        if importlib.util.find_spec(module_name) is not None:
-            routers.append(importlib.import_module(module_name).router)
-    return routers
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -69,10 +60,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.engine = engine
     app.state.settings = settings
     install_error_handlers(app)
-    for router in (grasp.router, health.router, model.router, metrics.router):
+    for router in (
+        grasp.router,
+        visualize.router,
+        health.router,
+        model.router,
+        metrics.router,
+        page.router,
+    ):
         app.include_router(router)
-    for router in _optional_routers():
-        app.include_router(router)
+    # add_middleware puts each new one outside the previous ones.
+    app.add_middleware(AdmissionMiddleware, engine=engine)
     app.add_middleware(ServiceMiddleware, settings=settings, metrics=service_metrics)
     if settings.cors_origins:
         # Outermost, so preflights and error answers carry the CORS headers too.

@@ -5,8 +5,9 @@
   "failed" with the reason, which /readyz reports, instead of crashing the process.
 - Admission: at most `max_concurrent_inferences` requests run inference at once (each uses the
   session's intra-op threads) and at most `max_queued_requests` wait; beyond that the answer is
-  503 `overloaded` with Retry-After at once. The whole wait + run is bounded by the request
-  timeout (504); a slot is given back only when its thread has really finished.
+  503 `overloaded` with Retry-After at once, from service/admission.py's middleware before the
+  body is read. The whole wait + run is bounded by the request timeout (504); a slot (and the
+  request's admission ticket) is given back only when its thread has really finished.
 - Inference runs off the event loop in a dedicated thread pool: decode, text (LRU cache),
   grasp network (image encoded once for every prompt), postprocess, optional depth poses.
 """
@@ -25,6 +26,7 @@ import numpy as np
 
 from maskgrasp.runtime import GraspRuntime, PromptResult
 from service import pose
+from service.admission import Admission, Ticket
 from service.errors import ApiError
 from service.images import configure_pillow, decode_for_model
 from service.metrics import ServiceMetrics
@@ -60,7 +62,9 @@ class Engine:
             max_workers=settings.max_concurrent_inferences, thread_name_prefix="inference"
         )
         self._slots = asyncio.Semaphore(settings.max_concurrent_inferences)
-        self._waiting = 0
+        self.admission = Admission(
+            settings.max_concurrent_inferences + settings.max_queued_requests
+        )
         self._loader: threading.Thread | None = None
         configure_pillow(settings.max_image_pixels)
 
@@ -114,19 +118,32 @@ class Engine:
 
     # --- admission ---------------------------------------------------------------------------
 
-    def _overloaded(self) -> ApiError:
+    def overloaded(self) -> ApiError:
         self.metrics.rejected.labels("overloaded").inc()
         retry = {"Retry-After": str(self.settings.retry_after_s)}
         return ApiError(503, "overloaded", "too many requests in flight; retry later", retry)
 
-    async def run(self, query: GraspQuery, started: float) -> Outcome:
-        """Wait for a slot (bounded queue), run `infer` in the pool; 503/504 as documented."""
+    async def run(self, query: GraspQuery, started: float, ticket: Ticket | None) -> Outcome:
+        """Wait for a slot (bounded queue), run `infer` in the pool; 503/504 as documented.
+
+        `ticket` is the request's admission (service/admission.py); without one (a caller
+        that bypasses the middleware) the engine takes its own or answers 503 `overloaded`.
+        """
         if not self.ready:
             raise ApiError(503, "not_ready", self.reason, {"Retry-After": "1"})
-        if self._slots.locked() and self._waiting >= self.settings.max_queued_requests:
-            raise self._overloaded()
+        own_ticket = ticket is None
+        if ticket is None:
+            ticket = self.admission.try_enter()
+            if ticket is None:
+                raise self.overloaded()
+        try:
+            return await self._run_admitted(query, started, ticket)
+        finally:
+            if own_ticket:
+                ticket.release()
+
+    async def _run_admitted(self, query: GraspQuery, started: float, ticket: Ticket) -> Outcome:
         deadline = started + self.settings.request_timeout_s
-        self._waiting += 1
         self.metrics.queued.inc()
         try:
             async with asyncio.timeout(max(0.0, deadline - time.perf_counter())):
@@ -135,7 +152,6 @@ class Engine:
             self.metrics.rejected.labels("timeout").inc()
             raise ApiError(504, "timeout", "timed out waiting for an inference slot") from None
         finally:
-            self._waiting -= 1
             self.metrics.queued.dec()
         loop = asyncio.get_running_loop()
         try:
@@ -143,8 +159,15 @@ class Engine:
         except RuntimeError:  # the pool is shutting down
             self._slots.release()
             raise ApiError(503, "not_ready", "the service is shutting down") from None
-        # The slot is freed when the thread is done, even if this request has timed out.
-        future.add_done_callback(lambda _: self._slots.release())
+        # The slot and the admission are freed when the thread is done, even if this request
+        # has timed out meanwhile.
+        ticket.hold()
+
+        def thread_done(_: object) -> None:
+            self._slots.release()
+            ticket.release()
+
+        future.add_done_callback(thread_done)
         try:
             return await asyncio.wait_for(
                 asyncio.shield(future), max(0.0, deadline - time.perf_counter())

@@ -1,10 +1,15 @@
-"""Pure-ASGI middleware run before routing: request id, metrics, API key, body-size limit.
+"""Pure-ASGI middleware run before routing: request id, metrics, API key, body-size limit, 500s.
 
 - Every response carries ``X-Request-ID``; the grasp answer repeats it as `request_id`.
 - Requests are counted by route template (never the raw path, which a fuzzer could make
   unbounded), method and status; latency is observed; in-flight requests are a gauge.
 - With MASKGRASP_API_KEY set, a request needs ``Authorization: Bearer KEY`` or ``X-API-Key``
-  (compared with hmac.compare_digest); health endpoints stay open unless auth_health is set.
+  (compared with hmac.compare_digest); health endpoints stay open unless auth_health is set,
+  and the demo page (``GET /``, ``GET /static/...``) is always open: a browser cannot send a
+  key for the page itself, and the page sends the key from its own field with each /grasp.
+- Anything a handler raises unexpectedly is answered here with the JSON 500
+  (`internal_error`) and not raised further: Starlette's own handler would answer and then
+  re-raise, and uvicorn closes the keep-alive connection of a request that raised.
 - The body limit is enforced while the body streams in: a Content-Length over the limit is
   refused before reading, and a chunked body is cut off as soon as it passes the limit.
 """
@@ -12,6 +17,7 @@
 from __future__ import annotations
 
 import hmac
+import logging
 import time
 import uuid
 from typing import Any
@@ -23,6 +29,10 @@ from service.metrics import ServiceMetrics
 from service.settings import Settings
 
 HEALTH_PATHS = {"/healthz", "/readyz"}
+PAGE_PATHS = {"/"}
+PAGE_PREFIX = "/static/"
+
+logger = logging.getLogger("service.middleware")
 
 
 class BodyTooLargeError(ApiError):
@@ -48,7 +58,12 @@ class ServiceMiddleware:
     def _authorised(self, scope: Scope) -> bool:
         if self.api_key is None:
             return True
-        if scope["path"] in HEALTH_PATHS and not self.settings.auth_health:
+        path = scope["path"]
+        if path in HEALTH_PATHS and not self.settings.auth_health:
+            return True
+        if scope.get("method") in ("GET", "HEAD") and (
+            path in PAGE_PATHS or path.startswith(PAGE_PREFIX)
+        ):
             return True
         if scope.get("method") == "OPTIONS":  # CORS preflights carry no credentials
             return True
@@ -66,11 +81,12 @@ class ServiceMiddleware:
         request_id = uuid.uuid4().hex
         scope.setdefault("state", {})["request_id"] = request_id
         scope["state"]["started"] = started
-        status_holder = {"status": 500}
+        status_holder = {"status": 500, "started": False}
 
         async def send_with_id(message: Message) -> None:
             if message["type"] == "http.response.start":
                 status_holder["status"] = message["status"]
+                status_holder["started"] = True
                 headers = list(message.get("headers", []))
                 headers.append((b"x-request-id", request_id.encode()))
                 message = {**message, "headers": headers}
@@ -79,10 +95,20 @@ class ServiceMiddleware:
         self.metrics.in_flight.inc()
         try:
             await self._dispatch(scope, receive, send_with_id)
+        except Exception:
+            logger.exception("unhandled error on %s %s", scope.get("method"), scope.get("path"))
+            if status_holder["started"]:
+                raise  # half an answer is out: only closing the connection can tell the client
+            response = error_response(500, "internal_error", "internal error; see the service log")
+            await response(scope, receive, send_with_id)
         finally:
             self.metrics.in_flight.dec()
             route = scope.get("route")
-            template = getattr(route, "path", None) or "unmatched"
+            template = (
+                getattr(route, "path", None)
+                or scope.get("state", {}).get("route_template")
+                or "unmatched"
+            )
             self.metrics.requests.labels(
                 template, scope.get("method", ""), str(status_holder["status"])
             ).inc()

@@ -17,6 +17,7 @@ from fastapi.responses import JSONResponse
 
 from maskgrasp.runtime import PromptResult
 from service import pose
+from service.admission import ticket_of
 from service.engine import Engine, Outcome
 from service.errors import GRASP_ERRORS
 from service.parsing import GRASP_REQUEST_BODY, parse_grasp_request
@@ -127,7 +128,7 @@ async def detect_grasps(request: Request) -> JSONResponse:
     engine: Engine = request.app.state.engine
     started = request.scope.get("state", {}).get("started", time.perf_counter())
     query = await parse_grasp_request(request, engine.settings)
-    outcome = await engine.run(query, started)
+    outcome = await engine.run(query, started, ticket_of(request.scope))
     total_ms = (time.perf_counter() - started) * 1000.0
     metrics = engine.metrics
     for stage, value in outcome.timing_ms.items():

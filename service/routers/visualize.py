@@ -2,7 +2,7 @@
 
 Takes the same body as ``POST /grasp`` (multipart or JSON, parsed by service/parsing.py, run by
 the same engine with its admission control), for one prompt. With ``attention=true`` (query
-parameter, or a multipart field) the picture is the model's prompt-conditioned attention over
+parameter, a multipart field or the JSON body's `attention`) the picture is the model's prompt-conditioned attention over
 the image as a heat map under the rectangles: the paper's mask-guided attention figure. Drawing
 is service/draw.py. The answer's headers repeat the essentials (X-Grasp-Count, X-Found,
 X-Presence) for clients that only keep the picture.
@@ -21,6 +21,7 @@ from starlette.concurrency import run_in_threadpool
 
 from maskgrasp.geometry import Letterbox
 from service import draw
+from service.admission import ticket_of
 from service.engine import Engine, Outcome
 from service.errors import GRASP_ERRORS, ApiError
 from service.images import decode_image
@@ -38,7 +39,7 @@ ranked grasps drawn with their jaws (the fingers, thick) distinct from their ope
 (thin), each labelled with its rank; rank 1 is highlighted (red jaws, yellow edges; others blue
 jaws, cyan edges). The prompt and the presence are written in a caption bar.
 
-`attention=true` (query parameter, or a multipart field) draws the model's attention over the
+`attention=true` (query parameter, a multipart field, or the JSON `attention` field) draws the model's attention over the
 image for the prompt (the decoder's `attention` output, mapped through the same letterbox as
 the grasps) as a dark-to-bright heat map under the rectangles; 422 `attention_unavailable` when
 the model has no attention output.
@@ -112,12 +113,14 @@ async def visualize_grasps(
     query = await parse_grasp_request(request, engine.settings)
     if query.multi:
         raise ApiError(422, "validation_error", "visualize draws one prompt; send one `prompt`")
-    with_attention = attention or _flag("attention", query.extras.get("attention"))
+    with_attention = (
+        attention or bool(query.attention) or _flag("attention", query.extras.get("attention"))
+    )
     runtime = engine.runtime
     if with_attention and runtime is not None and "attention" not in runtime.decoder_output_names:
         # Refused before the model runs: no point spending a slot on it.
         raise ApiError(422, "attention_unavailable", "this model does not output an attention map")
-    outcome = await engine.run(query, started)
+    outcome = await engine.run(query, started, ticket_of(request.scope))
     input_size = runtime.input_size if runtime is not None else 0
     png = await run_in_threadpool(
         render, query, outcome, engine.settings, input_size, with_attention
