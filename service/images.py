@@ -2,7 +2,12 @@
 
 ``Image.open`` reads only the header, so width × height is known (and refused with 413) before
 a decompression bomb is expanded; ``Image.MAX_IMAGE_PIXELS`` is set to the same limit as a
-second guard. Accepted formats: JPEG, PNG, WebP and BMP (no opencv in the service).
+second guard. Accepted formats: JPEG (multi-picture MPO files from phone cameras too: their
+first picture), PNG, WebP and BMP (no opencv in the service).
+
+What the model sees is the picture as displayed: an EXIF orientation is applied (so a sideways
+phone photo is upright, and the answer's width × height are the displayed ones), and 16-bit
+grey PNGs are scaled to 8 bits (the high byte) rather than clipped.
 """
 
 from __future__ import annotations
@@ -12,11 +17,17 @@ import binascii
 import io
 import warnings
 
-from PIL import Image, UnidentifiedImageError
+import numpy as np
+from PIL import Image, ImageOps, UnidentifiedImageError
 
 from service.errors import ApiError
 
-ACCEPTED_FORMATS = {"JPEG", "PNG", "WEBP", "BMP"}
+ACCEPTED_FORMATS = {"JPEG", "MPO", "PNG", "WEBP", "BMP"}
+JPEG_FORMATS = {"JPEG", "MPO"}
+EXIF_ORIENTATION = 0x0112
+# EXIF orientations 5..8 turn the picture by a quarter: its displayed width is the stored height.
+QUARTER_TURN_ORIENTATIONS = {5, 6, 7, 8}
+SIXTEEN_BIT_MODES = {"I;16", "I;16B", "I;16L", "I;16N", "I"}
 
 
 def configure_pillow(max_image_pixels: int) -> None:
@@ -36,12 +47,20 @@ def decode_base64_image(text: str) -> bytes:
 def decode_image(
     data: bytes, max_pixels: int, max_side: int, draft_size: int | None = None
 ) -> Image.Image:
-    """Bytes of an upload → an RGB image; 400 undecodable, 413 too large, 415 other formats.
+    """Bytes of an upload → the displayed RGB picture; 400 undecodable, 413 too large, 415 other
+    formats. See `decode_upload`."""
+    return decode_upload(data, max_pixels, max_side, draft_size)[0]
+
+
+def decode_upload(
+    data: bytes, max_pixels: int, max_side: int, draft_size: int | None = None
+) -> tuple[Image.Image, int, int]:
+    """Bytes of an upload → (RGB image as displayed, displayed full width, height).
 
     With `draft_size`, a JPEG is decoded directly at a reduced scale (DCT scaling, never below
     `draft_size` on its longer side): the model sees a letterbox of that size anyway, and a
-    640×480 JPEG then decodes several times faster. The caller keeps the header's size for
-    mapping grasps back (see `header_size`).
+    640×480 JPEG then decodes several times faster. The width and height returned are those of
+    the full picture (from the header, turned by the EXIF orientation), for mapping grasps back.
     """
     if not data:
         raise ApiError(400, "invalid_image", "the image is empty")
@@ -71,7 +90,7 @@ def decode_image(
             "unsupported_image_format",
             f"image format {image.format} is not accepted (JPEG, PNG, WebP, BMP)",
         )
-    if draft_size is not None and image.format == "JPEG":
+    if draft_size is not None and image.format in JPEG_FORMATS:
         scale = draft_size / max(width, height)
         if scale < 1:
             image.draft("RGB", (max(1, int(width * scale)), max(1, int(height * scale))))
@@ -79,19 +98,38 @@ def decode_image(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             image.load()
-            return image if image.mode == "RGB" else image.convert("RGB")
+            # PNG may carry its eXIf chunk after the pixels: read the orientation once loaded.
+            orientation = _orientation(image)
+            upright = ImageOps.exif_transpose(image) if orientation != 1 else image
+            displayed = _as_rgb(upright)
     except Exception as error:  # truncated data, bad chunks, unsupported modes
         raise ApiError(400, "invalid_image", f"the image cannot be decoded: {error}") from None
+    if orientation in QUARTER_TURN_ORIENTATIONS:
+        width, height = height, width
+    return displayed, width, height
+
+
+def _orientation(image: Image.Image) -> int:
+    """The EXIF orientation (1..8); 1 when there is none or the EXIF block is unreadable."""
+    try:
+        value = int(image.getexif().get(EXIF_ORIENTATION, 1))
+    except Exception:  # a broken EXIF block must not make a good picture unreadable
+        return 1
+    return value if 1 <= value <= 8 else 1
+
+
+def _as_rgb(image: Image.Image) -> Image.Image:
+    if image.mode == "RGB":
+        return image
+    if image.mode in SIXTEEN_BIT_MODES:
+        # Pillow's own conversion clips 16-bit values at 255 (all white); keep the high byte.
+        values = np.asarray(image).astype(np.int64).clip(0, 65535)  # [H,W]
+        return Image.fromarray((values >> 8).astype(np.uint8), "L").convert("RGB")
+    return image.convert("RGB")
 
 
 def decode_for_model(
     data: bytes, max_pixels: int, max_side: int, input_size: int
 ) -> tuple[Image.Image, int, int]:
-    """An image decoded for a model of input `input_size`, with its full (header) size."""
-    try:
-        header = Image.open(io.BytesIO(data))
-        width, height = header.size
-    except Exception:  # decode_image below gives the right error
-        width = height = 0
-    image = decode_image(data, max_pixels, max_side, draft_size=input_size)
-    return image, width or image.width, height or image.height
+    """An image decoded for a model of input `input_size`, with its full displayed size."""
+    return decode_upload(data, max_pixels, max_side, draft_size=input_size)

@@ -17,6 +17,7 @@ from typing import Any
 
 from fastapi import Request
 from pydantic import ValidationError
+from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
 from service.errors import ApiError
@@ -27,6 +28,24 @@ from service.settings import Settings
 INTRINSIC_FIELDS = ("fx", "fy", "cx", "cy", "depth_scale")
 NUMBER_FIELDS = ("max_opening_px", "min_jaw_px", "max_opening_m", *INTRINSIC_FIELDS)
 MULTIPART_FIELDS = {"image", "prompt", "prompts", "top_k", "depth", *NUMBER_FIELDS}
+# Python refuses to turn longer digit strings into an int (a quadratic-time guard).
+MAX_INTEGER_DIGITS = 4300
+
+
+class OversizedInteger:
+    """A JSON integer too long to convert: no field accepts it, so validation answers 422."""
+
+    def __init__(self, digits: str) -> None:
+        self.digits = len(digits)
+
+    def __repr__(self) -> str:
+        return f"<an integer of {self.digits} digits>"
+
+
+def _parse_integer(text: str) -> int | OversizedInteger:
+    if len(text.lstrip("-")) > MAX_INTEGER_DIGITS:
+        return OversizedInteger(text)
+    return int(text)
 
 
 @dataclass
@@ -41,6 +60,7 @@ class GraspQuery:
     depth_bytes: bytes | None = None
     intrinsics: dict[str, float] = field(default_factory=dict)
     extras: dict[str, str] = field(default_factory=dict)  # other form fields (visualize options)
+    attention: bool | None = None  # JSON `attention` (visualize only)
 
 
 def invalid(message: str) -> ApiError:
@@ -151,8 +171,8 @@ async def parse_multipart(request: Request, settings: Settings) -> GraspQuery:
     if "prompts" in form:
         raw = form.get("prompts")
         try:
-            many = json.loads(raw) if isinstance(raw, str) else None
-        except json.JSONDecodeError:
+            many = load_json(raw) if isinstance(raw, str) else None
+        except ApiError:
             many = None
         if not isinstance(many, list):
             raise invalid("`prompts` must be a JSON array of strings")
@@ -172,23 +192,40 @@ async def parse_multipart(request: Request, settings: Settings) -> GraspQuery:
     return query
 
 
-async def parse_json(request: Request, settings: Settings) -> GraspQuery:
-    body = await request.body()
+def load_json(body: str | bytes) -> Any:
+    """JSON bytes → Python values; 400 `invalid_json` for anything that is not JSON."""
     try:
-        payload = json.loads(body)
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        return json.loads(body, parse_int=_parse_integer)
+    except (ValueError, UnicodeDecodeError) as error:  # JSONDecodeError is a ValueError
         raise ApiError(400, "invalid_json", f"the body is not valid JSON: {error}") from None
+    except RecursionError:
+        raise ApiError(400, "invalid_json", "the JSON body is nested too deeply") from None
+
+
+def query_from_json(body: bytes, settings: Settings) -> GraspQuery:
+    """Parse, validate and base64-decode a JSON body: CPU work, run in a worker thread."""
+    payload = load_json(body)
     try:
         parsed = GraspJsonRequest.model_validate(payload)
     except ValidationError as error:
         first = error.errors()[0]
         location = ".".join(str(part) for part in first.get("loc", ())) or "body"
         raise invalid(f"{location}: {first.get('msg', 'invalid')}") from None
+    except RecursionError:  # a value nested deep inside a field
+        raise invalid("a field is nested too deeply") from None
     image_bytes = decode_base64_image(parsed.image)
     depth_bytes = decode_base64_image(parsed.depth) if parsed.depth is not None else None
     single = [parsed.prompt] if parsed.prompt is not None else []
     values = parsed.model_dump(include={"top_k", *NUMBER_FIELDS})
-    return build_query(image_bytes, single, parsed.prompts, values, depth_bytes, settings)
+    query = build_query(image_bytes, single, parsed.prompts, values, depth_bytes, settings)
+    query.attention = parsed.attention
+    return query
+
+
+async def parse_json(request: Request, settings: Settings) -> GraspQuery:
+    body = await request.body()
+    # A 20 MB body takes tens of milliseconds to parse and decode: not on the event loop.
+    return await run_in_threadpool(query_from_json, body, settings)
 
 
 async def parse_grasp_request(request: Request, settings: Settings) -> GraspQuery:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import io
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, TypedDict
@@ -156,16 +157,35 @@ def decode_depth(
     return depth.astype(np.float32)
 
 
+def _png_header_size(data: bytes) -> tuple[int, int] | None:
+    """Width and height from a PNG's IHDR chunk (bytes 16..24), or None if it has none."""
+    if len(data) < 24 or data[12:16] != b"IHDR":
+        return None
+    width, height = struct.unpack(">II", data[16:24])
+    return int(width), int(height)
+
+
+def _too_large(width: int, height: int, max_pixels: int) -> DepthError:
+    return DepthError(
+        "depth_too_large", f"depth is {width}x{height}, over {max_pixels} pixels", 413
+    )
+
+
 def _decode_depth_png(data: bytes, max_pixels: int) -> NDArray[np.generic]:
+    # Checked on the raw header first: Pillow's own bomb guard would raise before we could
+    # tell a too-large depth from a broken one.
+    declared = _png_header_size(data)
+    if declared is not None and declared[0] * declared[1] > max_pixels:
+        raise _too_large(*declared, max_pixels)
     try:
         image = Image.open(io.BytesIO(data))
+    except Image.DecompressionBombError:
+        raise DepthError("depth_too_large", f"depth is over {max_pixels} pixels", 413) from None
     except Exception as error:  # Pillow raises many kinds on a broken header
         raise DepthError("invalid_depth", f"depth PNG cannot be read: {error}") from None
     width, height = image.size
     if width * height > max_pixels:
-        raise DepthError(
-            "depth_too_large", f"depth is {width}x{height}, over {max_pixels} pixels", 413
-        )
+        raise _too_large(width, height, max_pixels)
     if image.mode not in ("I;16", "I;16B", "I;16L", "I"):
         raise DepthError(
             "invalid_depth", f"depth PNG must be 16-bit grayscale, got mode {image.mode}", 415

@@ -31,7 +31,10 @@ class GraspJsonRequest(BaseModel):
     prompts: list[str] | None = Field(
         None, description="several instructions for one image; the answer carries `results`"
     )
-    top_k: int | None = Field(default=None, description="grasps per prompt after NMS (default 5)")
+    # Strict: JSON `true` or `2.0` is not a count.
+    top_k: int | None = Field(
+        default=None, strict=True, description="grasps per prompt after NMS (default 5)"
+    )
     max_opening_px: FiniteFloat | None = Field(
         default=None, description="drop grasps wider than this"
     )
@@ -49,6 +52,11 @@ class GraspJsonRequest(BaseModel):
     cx: FiniteFloat | None = None
     cy: FiniteFloat | None = None
     depth_scale: FiniteFloat | None = Field(default=None, description="metres per PNG unit (0.001)")
+    attention: bool | None = Field(
+        default=None,
+        description="POST /grasp/visualize only: overlay the prompt's attention heat map "
+        "(same as the query parameter); POST /grasp ignores it",
+    )
 
 
 class Point(BaseModel):
