@@ -60,7 +60,8 @@ class CheckpointPredictor:
         from maskgrasp.text import TextEncoder
 
         self.torch = torch
-        self.model, state = load_checkpoint(checkpoint, map_location=device)
+        loaded: tuple[Any, dict[str, Any]] = load_checkpoint(checkpoint, map_location=device)
+        self.model, state = loaded
         self.device = torch.device(device)
         self.model.to(self.device)
         text = state.get("text_encoder") or {}

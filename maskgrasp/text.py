@@ -89,8 +89,9 @@ class TextEncoder:
         for parameter in model.parameters():
             parameter.requires_grad_(False)
         self._model = model
-        hidden = getattr(model.config, "hidden_size", None)
-        self._dim = int(hidden if hidden is not None else model.config.d_model)
+        config: Any = model.config
+        hidden = getattr(config, "hidden_size", None)
+        self._dim = int(hidden if hidden is not None else config.d_model)
 
     @property
     def model(self) -> nn.Module:

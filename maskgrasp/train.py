@@ -201,7 +201,8 @@ def set_rng_state(state: dict[str, Any]) -> None:
     random.setstate(state["python"])
 
 
-def unwrap(model: nn.Module) -> nn.Module:
+def unwrap(model: nn.Module) -> Any:
+    """The model inside DDP; typed Any since models carry their own attributes (config, ...)."""
     return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
 
 
@@ -229,7 +230,8 @@ def model_checkpoint(
 
 
 def make_optimizer(model: nn.Module, lr: float, weight_decay: float) -> torch.optim.Optimizer:
-    decay, no_decay = [], []
+    decay: list[nn.Parameter] = []
+    no_decay: list[nn.Parameter] = []
     for parameter in model.parameters():
         if parameter.requires_grad:
             (decay if parameter.ndim > 1 else no_decay).append(parameter)
@@ -253,7 +255,7 @@ class SegmentationForward(nn.Module):
 
     def __init__(self, model: nn.Module):
         super().__init__()
-        self.model = model
+        self.model: Any = model
 
     def forward(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
         result: dict[str, torch.Tensor] = self.model.encode_segmentation(image)
@@ -272,7 +274,7 @@ def run_stage(
     state: dict[str, Any],
 ) -> None:
     """Train one stage to its step budget, resuming from `state` when it holds this stage."""
-    core = unwrap(model)
+    core: Any = unwrap(model)
     settings = recipe["segmentation" if stage == "segmentation" else "train"]
     train = recipe["train"]
     total = int(settings["steps"])
@@ -397,7 +399,7 @@ def train(recipe: dict[str, Any]) -> Path:
     out_dir = Path(recipe["run"]["out_dir"])
     out_dir.mkdir(parents=True, exist_ok=True)
 
-    model = build_model(recipe["model"]["name"], recipe["model"].get("config", {})).to(device)
+    model: Any = build_model(recipe["model"]["name"], recipe["model"].get("config", {})).to(device)
     text_settings = recipe["text"]
     text = TextEncoder(
         text_settings.get("path") or None,

@@ -81,8 +81,11 @@ class ProposalHead(nn.Module):
         self.predict = nn.Conv2d(channels, DENSE_CHANNELS, 1)
         # Start with a low graspability prior (focal-loss practice) and unit-size rectangles.
         nn.init.normal_(self.predict.weight, std=0.01)
-        nn.init.constant_(self.predict.bias, 0.0)
-        nn.init.constant_(self.predict.bias[GRASPABILITY], -4.0)
+        bias = self.predict.bias
+        assert bias is not None
+        with torch.no_grad():
+            bias.zero_()
+            bias[GRASPABILITY] = -4.0
 
     def forward(self, taps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         c4, c8, c16, c32 = taps
