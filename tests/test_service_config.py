@@ -1,12 +1,14 @@
 """Service behaviour that depends on configuration, each on its own real server:
-presence threshold (found / not found), API key, CORS, streamed body limit, overload 503 with
-Retry-After and the request timeout 504.
+presence threshold (found / not found), API key (the demo page stays open), CORS, streamed
+body limit, JSON `attention` for visualize, overload 503 with Retry-After and the request
+timeout 504.
 
     python -m pytest -q tests/test_service_config.py
 """
 
 from __future__ import annotations
 
+import base64
 import concurrent.futures
 import io
 from pathlib import Path
@@ -59,6 +61,10 @@ def test_api_key_cors_and_streamed_body_limit(tiny_model_dir: Path) -> None:
         assert grasp(base, png(), headers={"X-API-Key": "s3cret"}).status_code == 200
         assert grasp(base, png(), headers={"Authorization": "Bearer s3cret"}).status_code == 200
         assert httpx.get(base + "/metrics").status_code == 401
+        # The browser loads the page without a key; the page sends it with each /grasp.
+        for path in ("/", "/static/app.js", "/static/style.css"):
+            assert httpx.get(base + path).status_code == 200, path
+        assert httpx.get(base + "/static/app.js", headers={"X-API-Key": "nope"}).status_code == 200
         preflight = httpx.options(
             base + "/grasp",
             headers={"Origin": "http://robot.local", "Access-Control-Request-Method": "POST"},
@@ -79,6 +85,26 @@ def test_api_key_cors_and_streamed_body_limit(tiny_model_dir: Path) -> None:
         declared = grasp(base, png(200, 200) + b"\0" * 8000, headers={"X-API-Key": "s3cret"})
         assert declared.status_code == 413
         assert grasp(base, png(), headers={"X-API-Key": "s3cret"}).status_code == 200
+
+
+def test_json_visualize_carries_attention(tiny_model_dir: Path) -> None:
+    body = {"image": base64.b64encode(png()).decode(), "prompt": "the green block"}
+    with start_server(tiny_model_dir, env={"MASKGRASP_PRESENCE_THRESHOLD": "0"}) as server:
+        url = server.base_url + "/grasp/visualize"
+        plain = httpx.post(url, json={**body, "attention": False}, timeout=30)
+        heat = httpx.post(url, json={**body, "attention": True}, timeout=30)
+        by_query = httpx.post(url, json=body, params={"attention": "true"}, timeout=30)
+        # /grasp takes the same body (the field is documented as visualize-only) and ignores it.
+        grasps = httpx.post(server.base_url + "/grasp", json={**body, "attention": True})
+        wrong_type = httpx.post(url, json={**body, "attention": "sometimes"}, timeout=30)
+    for answer in (plain, heat, by_query):
+        assert answer.status_code == 200, answer.text[:300]
+        assert answer.headers["content-type"] == "image/png"
+    assert heat.content != plain.content, "attention=true drew the same picture"
+    assert heat.content == by_query.content
+    assert grasps.status_code == 200 and grasps.json()["grasps"]
+    assert wrong_type.status_code == 422
+    assert wrong_type.json()["error"]["code"] == "validation_error"
 
 
 def test_overload_is_503_at_once_and_slow_requests_504(default_model_dir: Path) -> None:
