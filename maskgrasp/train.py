@@ -19,6 +19,7 @@ import json
 import math
 import os
 import random
+import shutil
 import sys
 import time
 import tomllib
@@ -354,8 +355,17 @@ def run_stage(
                     handle.write(json.dumps(record) + "\n")
         if rank == 0 and (step % int(train["checkpoint_every"]) == 0 or step == total):
             save_last(core, optimizer, recipe, text, stage, step, out_dir)
+        if rank == 0 and stage == "grasp" and step in train.get("snapshot_steps", []):
+            # A model-only copy at a fixed step: the comparison trains every model for the
+            # same number of steps, and this run's early checkpoint is MaskGrasp's entry.
+            snapshot = model_checkpoint(core, recipe, text, stage, step, {})
+            torch.save(snapshot, out_dir / f"model_step{step}.pt")
     progress.close()
     state.clear()
+    if rank == 0 and stage == "segmentation":
+        # Kept apart from last.pt (which the grasp stage overwrites) so that other recipes with
+        # the same segmentation extractor, the ablations, can start their grasp stage from it.
+        shutil.copyfile(out_dir / "last.pt", out_dir / "segmentation_last.pt")
 
 
 def save_last(
