@@ -20,6 +20,10 @@ class MaskGraspConfig:
     pretrained_backbone: bool = True
     # Frozen in the grasp stage (it belongs to the segmentation extractor; see docs/architecture.md).
     freeze_backbone: bool = True
+    # Whether segmentation pre-training also fine-tunes the backbone. False keeps the ImageNet
+    # backbone fixed in both stages (the extractor is then ImageNet features + a head trained on
+    # masks), which makes pre-training several times cheaper on CPU.
+    segmentation_trains_backbone: bool = True
     # The proposal head works at stride 4 (56 x 56 cells at 224): the benchmark's grasps are
     # ~12 x 5 px, so a stride-8 cell is coarser than the IoU tolerance. Segmentation: stride 8.
     feature_stride: int = 4

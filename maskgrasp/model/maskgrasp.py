@@ -73,7 +73,9 @@ class MaskGrasp(nn.Module):
     def frozen_modules(self) -> list[nn.Module]:
         """Modules that do not learn in the current stage (kept in eval mode too)."""
         if self.stage == "segmentation":
-            learning = {"backbone", "segmentation_head"}
+            learning = {"segmentation_head"}
+            if self.config.segmentation_trains_backbone:
+                learning.add("backbone")
             return [m for name, m in self.named_children() if name not in learning]
         frozen: list[nn.Module] = []
         if self.config.freeze_backbone:
