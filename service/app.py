@@ -24,8 +24,8 @@ from service.engine import Engine
 from service.errors import install_error_handlers
 from service.metrics import ServiceMetrics
 from service.middleware import ServiceMiddleware
+from service.request_schema import grasp_request_body
 from service.routers import grasp, health, metrics, model, page, visualize
-from service.schemas import GraspJsonRequest
 from service.settings import Settings
 
 API_VERSION = "1.0.0"
@@ -81,21 +81,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_headers=["Authorization", "X-API-Key", "Content-Type"],
             expose_headers=["X-Request-ID", "Retry-After"],
         )
-    _document_json_body(app)
+    _document_request_bodies(app, settings)
     return app
 
 
-def _document_json_body(app: FastAPI) -> None:
-    """Put GraspJsonRequest into components: the hand-written request body refers to it."""
+def _document_request_bodies(app: FastAPI, settings: Settings) -> None:
+    """The hand-written request bodies (both encodings, this server's limits) in the schema."""
     original = app.openapi
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
             schema = original()
-            components = schema.setdefault("components", {}).setdefault("schemas", {})
-            components["GraspJsonRequest"] = GraspJsonRequest.model_json_schema(
-                ref_template="#/components/schemas/{model}"
-            )
+            for path, one_prompt in (("/grasp", False), ("/grasp/visualize", True)):
+                operation = schema["paths"][path]["post"]
+                operation["requestBody"] = grasp_request_body(settings, one_prompt)
             app.openapi_schema = schema
         return app.openapi_schema
 

@@ -1,7 +1,7 @@
 """Parse a ``POST /grasp`` body (multipart/form-data or application/json) into a GraspQuery.
 
 One route takes both encodings, so it parses the body itself (FastAPI's own parameters cannot
-express "either"); the OpenAPI request body is written out in `GRASP_REQUEST_BODY`. Field rules
+express "either"); the OpenAPI request body is written out in service/request_schema.py. Field rules
 are the same for both: prompts non-empty, at most MASKGRASP_MAX_PROMPT_CHARS characters and no
 control characters; top_k in 1..MASKGRASP_MAX_TOP_K; gripper limits positive and finite.
 Also used by the visualize router: ``query = await parse_grasp_request(request, settings)``.
@@ -120,7 +120,7 @@ def check_number(name: str, value: Any) -> float | None:
         raise invalid(f"{name} must be a number") from None
     if not math.isfinite(number):
         raise invalid(f"{name} must be finite")
-    if name in ("max_opening_px", "max_opening_m") and number <= 0:
+    if name in ("max_opening_px", "max_opening_m", "fx", "fy", "depth_scale") and number <= 0:
         raise invalid(f"{name} must be positive")
     if name == "min_jaw_px" and number < 0:
         raise invalid(f"{name} must not be negative")
@@ -240,31 +240,3 @@ async def parse_grasp_request(request: Request, settings: Settings) -> GraspQuer
         f"content type {content_type or '(none)'} is not accepted; "
         "send multipart/form-data or application/json",
     )
-
-
-_FORM_PROPERTIES: dict[str, Any] = {
-    "image": {"type": "string", "format": "binary", "description": "JPEG, PNG, WebP or BMP"},
-    "prompt": {
-        "type": "string",
-        "description": "the instruction; repeat the field for several prompts",
-    },
-    "prompts": {"type": "string", "description": "several prompts as a JSON array of strings"},
-    "top_k": {"type": "integer", "minimum": 1, "description": "grasps per prompt (default 5)"},
-    "max_opening_px": {"type": "number", "exclusiveMinimum": 0},
-    "min_jaw_px": {"type": "number", "minimum": 0},
-    "max_opening_m": {"type": "number", "exclusiveMinimum": 0, "description": "needs depth"},
-    "depth": {"type": "string", "format": "binary", "description": "16-bit PNG or .npy"},
-    **{name: {"type": "number"} for name in INTRINSIC_FIELDS},
-}
-
-GRASP_REQUEST_BODY: dict[str, Any] = {
-    "required": True,
-    "content": {
-        "multipart/form-data": {
-            "schema": {"type": "object", "required": ["image"], "properties": _FORM_PROPERTIES},
-        },
-        "application/json": {
-            "schema": {"$ref": "#/components/schemas/GraspJsonRequest"},
-        },
-    },
-}

@@ -9,9 +9,9 @@ these models document it and validate JSON requests.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, model_validator
 
 CONVENTION = (
     "Pixels of the original image, origin top-left, y down (maskgrasp/geometry.py docstring)."
@@ -19,10 +19,33 @@ CONVENTION = (
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 
 
-class GraspJsonRequest(BaseModel):
-    """The application/json body; `image` (and `depth`) are base64 or data URLs."""
+def _integral_number(value: Any) -> Any:
+    # JSON Schema counts 3.0 as an integer; `true` and 2.5 stay refused by the strict int.
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
 
-    model_config = ConfigDict(extra="forbid")
+
+JsonInteger = Annotated[int, BeforeValidator(_integral_number)]
+
+
+class GraspJsonRequest(BaseModel):
+    """The application/json body; `image` (and `depth`) are base64 or data URLs.
+
+    Strict (a JSON string is not a number, `true` is not a count) and without nulls (a field
+    is given or left out), as service/request_schema.py documents it.
+    """
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def no_nulls(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            nulls = sorted(str(key) for key, value in data.items() if value is None)
+            if nulls:
+                raise ValueError(f"fields may be left out but not null: {', '.join(nulls)}")
+        return data
 
     image: str = Field(description="base64 JPEG/PNG/WebP/BMP (a data: URL is accepted too)")
     prompt: str | None = Field(
@@ -32,7 +55,7 @@ class GraspJsonRequest(BaseModel):
         None, description="several instructions for one image; the answer carries `results`"
     )
     # Strict: JSON `true` or `2.0` is not a count.
-    top_k: int | None = Field(
+    top_k: JsonInteger | None = Field(
         default=None, strict=True, description="grasps per prompt after NMS (default 5)"
     )
     max_opening_px: FiniteFloat | None = Field(

@@ -2,9 +2,10 @@
 
 Runs the schemathesis CLI (a dev dependency; this test fails when it is missing) on every
 operation with a fixed seed and a bounded number of examples, phases examples + coverage +
-fuzzing, positive and negative data, every check but one: `positive_data_acceptance` expects
-every schema-valid body to be accepted, which no image API can promise (a schema cannot say
-"the bytes are a decodable PNG"), so it is excluded. Takes well under a minute here.
+fuzzing, positive and negative data, every check. `positive_data_acceptance` holds the
+documented request schema to what the server validates: a schema-valid body may still be
+refused for what no schema can say (the bytes are not a decodable image: 400/415, too many
+pixels: 413, busy: 503), but never with 422 or any other status. Takes about a minute here.
 
 Run: ``python -m pytest -q tests/test_fuzz_schemathesis.py``.
 """
@@ -20,6 +21,12 @@ from conftest import LiveServer
 
 MAX_EXAMPLES = 25
 SEED = 20261213
+# Besides schemathesis's defaults (2xx, 3xx, 401, 403, 404, 409, 429, 5xx, the last failing
+# not_a_server_error anyway): what a schema-valid request may still get, see the docstring.
+CONFIG = """\
+[checks.positive_data_acceptance]
+expected-statuses = ["2xx", "400", "401", "404", "413", "415", "503"]
+"""
 
 
 def schemathesis_cli() -> Path:
@@ -33,14 +40,16 @@ def test_schemathesis_finds_no_5xx_and_no_schema_violation(
 ) -> None:
     schema = httpx.get(live_server.base_url + "/openapi.json", timeout=10).json()
     assert {"/grasp", "/healthz", "/readyz", "/v1/model"} <= set(schema["paths"])
+    config_file = tmp_path / "schemathesis.toml"
+    config_file.write_text(CONFIG)
     command = [
         str(schemathesis_cli()),
+        "--config-file",
+        str(config_file),
         "run",
         f"{live_server.base_url}/openapi.json",
         "--checks",
         "all",
-        "--exclude-checks",
-        "positive_data_acceptance",
         "--max-examples",
         str(MAX_EXAMPLES),
         "--seed",

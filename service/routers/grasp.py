@@ -20,7 +20,7 @@ from service import pose
 from service.admission import ticket_of
 from service.engine import Engine, Outcome
 from service.errors import GRASP_ERRORS
-from service.parsing import GRASP_REQUEST_BODY, parse_grasp_request
+from service.parsing import parse_grasp_request
 from service.schemas import GraspResponse, MultiGraspResponse
 
 router = APIRouter(tags=["grasp"])
@@ -122,7 +122,6 @@ def response_json(
         200: {"model": GraspResponse | MultiGraspResponse, "description": "ranked grasps"},
         **GRASP_ERRORS,
     },
-    openapi_extra={"requestBody": GRASP_REQUEST_BODY},
 )
 async def detect_grasps(request: Request) -> JSONResponse:
     engine: Engine = request.app.state.engine

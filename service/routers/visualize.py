@@ -10,7 +10,6 @@ X-Presence) for clients that only keep the picture.
 
 from __future__ import annotations
 
-import copy
 import time
 from typing import Any
 
@@ -25,7 +24,7 @@ from service.admission import ticket_of
 from service.engine import Engine, Outcome
 from service.errors import GRASP_ERRORS, ApiError
 from service.images import decode_image
-from service.parsing import GRASP_REQUEST_BODY, GraspQuery, parse_grasp_request
+from service.parsing import GraspQuery, parse_grasp_request
 from service.settings import Settings
 
 router = APIRouter(tags=["grasp"])
@@ -44,12 +43,6 @@ image for the prompt (the decoder's `attention` output, mapped through the same 
 the grasps) as a dark-to-bright heat map under the rectangles; 422 `attention_unavailable` when
 the model has no attention output.
 """
-
-VISUALIZE_REQUEST_BODY: dict[str, Any] = copy.deepcopy(GRASP_REQUEST_BODY)
-VISUALIZE_REQUEST_BODY["content"]["multipart/form-data"]["schema"]["properties"]["attention"] = {
-    "type": "boolean",
-    "description": "overlay the prompt's attention heat map (same as the query parameter)",
-}
 
 VISUALIZE_ERRORS: dict[int | str, dict[str, Any]] = {
     **GRASP_ERRORS,
@@ -102,7 +95,6 @@ def render(
         200: {"content": {"image/png": {}}, "description": "the image with the grasps drawn"},
         **VISUALIZE_ERRORS,
     },
-    openapi_extra={"requestBody": VISUALIZE_REQUEST_BODY},
 )
 async def visualize_grasps(
     request: Request,
