@@ -1,10 +1,21 @@
 """onnxruntime-versus-PyTorch parity checks run by the export before it writes a card.
 
 The checks use fresh random inputs with other batch sizes and token counts than the export
-example, so a shape baked into the graph shows up here. A grasp network passes when scores
-and rectangles agree within `TOLERANCE` and onnxruntime ranks the proposals as PyTorch does
-(up to near-ties: two proposals closer than twice the observed score difference may swap,
-since their order is below the numerical precision of the comparison). Any failure raises ParityError and no card is written.
+example, so a shape baked into the graph shows up here. A grasp network passes when
+
+- presence agrees within `TOLERANCE`, and so do scores and rectangles slot by slot when the
+  graph's proposal slots are fixed (proposals in image order);
+- onnxruntime ranks the proposals as PyTorch does, up to near-ties (two proposals closer than
+  twice the observed score difference may swap: their order is below the numerical precision);
+- when the graph itself sorts its proposals by score (an in-graph peak decode), scores and
+  rectangles agree slot by slot on the slots before the first near-tie of the PyTorch scores
+  (closer than `NEAR_TIE`, as tests/test_baselines.py's `_clear_prefix`), and beyond it every
+  score of either runtime is within `TOLERANCE` of a score of the other. Past a near-tie two
+  peaks may trade slots, or a pixel on a plateau may count as a peak in one runtime only and
+  shift every later slot: rounding, not the model (random weights give almost flat maps full
+  of such ties). At least one slot must be unambiguous.
+
+Any failure raises ParityError and no card is written.
 
 Used by export.pipeline and tests/test_export.py.
 """
@@ -22,6 +33,7 @@ from export.graphs import DECODER_OUTPUTS, GraspModel, TextTransformer
 
 TOLERANCE = 1e-4
 TIE_GAP = 1e-6
+NEAR_TIE = 1e-3  # slot scores this close may come out in either order
 CHECK_SHAPES = [(3, 5), (1, 13)]  # (batch, tokens) pairs, neither the example's (2, 8)
 
 
@@ -48,6 +60,29 @@ def same_ranking(
     return bool(np.all(np.diff(reordered, axis=-1) <= tie_gap))
 
 
+def clear_prefix(scores: np.ndarray, gap: float) -> np.ndarray:
+    """[B,M] bool: the leading slots of each row that come before any near-tie (< `gap`)."""
+    differences = np.abs(scores[:, :, None] - scores[:, None, :])  # [B,M,M]
+    np.einsum("bii->bi", differences)[...] = np.inf
+    isolated = differences.min(axis=-1) >= gap  # [B,M]
+    return np.cumprod(isolated, axis=1).astype(bool)
+
+
+def sorted_by_graph(scores: np.ndarray) -> bool:
+    return bool(np.all(np.diff(scores, axis=-1) <= 0))
+
+
+def unmatched_score_gap(first: np.ndarray, second: np.ndarray, where: np.ndarray) -> float:
+    """Largest distance from a score of either row set (at `where`) to the other's nearest."""
+    worst = 0.0
+    for row in range(first.shape[0]):
+        a, b = first[row][where[row]], second[row][where[row]]
+        if a.size:
+            distances = np.abs(a[:, None] - b[None, :])  # [N,N]
+            worst = max(worst, float(distances.min(axis=1).max()), float(distances.min(0).max()))
+    return worst
+
+
 def _random_text_mask(batch: int, tokens: int, generator: torch.Generator) -> torch.Tensor:
     lengths = torch.randint(1, tokens + 1, (batch,), generator=generator)
     lengths[0] = tokens
@@ -69,6 +104,7 @@ def check_grasp_network(
     decoder = _session(folder / "grasp_decoder.onnx")
     worst: dict[str, float] = {DECODER_OUTPUTS[key]: 0.0 for key in output_keys}
     worst_tie_gap = 0.0
+    compared_slots, total_slots = 0, 0
     for batch, tokens in CHECK_SHAPES:
         image = torch.randn(batch, 3, input_size, input_size, generator=generator)
         text_tokens = torch.randn(batch, tokens, text_dim, generator=generator)
@@ -81,17 +117,33 @@ def check_grasp_network(
         decoder_inputs["text_mask"] = text_mask.numpy()
         output_names = [DECODER_OUTPUTS[key] for key in output_keys]
         produced = dict(zip(output_names, decoder.run(output_names, decoder_inputs), strict=True))
+        expected_scores = reference["pred_scores"].float().numpy()
+        ranked_in_graph = sorted_by_graph(expected_scores)
+        # [B,M]: slots that must agree one to one (see the module docstring)
+        slots = (
+            clear_prefix(expected_scores, NEAR_TIE)
+            if ranked_in_graph
+            else np.ones(expected_scores.shape, bool)
+        )
+        compared_slots, total_slots = compared_slots + int(slots.sum()), total_slots + slots.size
         for key, name in zip(output_keys, output_names, strict=True):
             expected = reference[key].float().numpy()
             if produced[name].shape != expected.shape:
                 raise ParityError(f"{name}: shape {produced[name].shape} != torch {expected.shape}")
-            worst[name] = max(worst[name], float(np.abs(produced[name] - expected).max()))
-        expected_scores = reference["pred_scores"].float().numpy()
-        score_error = float(np.abs(produced["scores"] - expected_scores).max())
+            difference = np.abs(produced[name] - expected)
+            if name in ("rects", "scores"):
+                difference = difference[slots]  # [N] or [N,5] over the one-to-one slots
+            worst[name] = max(worst[name], float(difference.max(initial=0.0)))
+        if ranked_in_graph:
+            beyond = unmatched_score_gap(expected_scores, produced["scores"], ~slots)
+            worst["scores"] = max(worst["scores"], beyond)
+        score_error = float(np.abs(produced["scores"][slots] - expected_scores[slots]).max())
         tie_gap = max(TIE_GAP, 2 * score_error)
         worst_tie_gap = max(worst_tie_gap, tie_gap)
         if not same_ranking(expected_scores, produced["scores"], tie_gap):
             raise ParityError(f"onnxruntime ranks proposals differently (batch {batch})")
+    if compared_slots == 0:
+        raise ParityError("every proposal slot is a near-tie: no rectangle could be compared")
     for name in ("rects", "scores", "presence"):
         if worst[name] > TOLERANCE:
             raise ParityError(f"{name}: max abs difference {worst[name]:.3g} > {TOLERANCE}")
@@ -99,6 +151,8 @@ def check_grasp_network(
         "max_abs_diff": worst,
         "same_ranking": True,
         "ranking_tie_gap": worst_tie_gap,
+        "rect_slots_compared": compared_slots,
+        "rect_slots_total": total_slots,
         "tolerance": TOLERANCE,
         "checked_shapes": [{"batch": b, "tokens": k} for b, k in CHECK_SHAPES],
     }
