@@ -412,6 +412,30 @@ def print_level(level: dict[str, Any]) -> None:
     )
 
 
+def print_summary(report: dict[str, Any]) -> None:
+    """The figures the targets ask for, side by side: client latency, model, text, ratio."""
+    direct = report["direct_model"]
+    print("summary:")
+    for level in report["levels"]:
+        if level["mode"] == "closed":
+            print(
+                f"  client ({level['prompts']} prompt, c={level['concurrency']}): "
+                f"p50 {fmt(level['p50_ms'])} ms, p99 {fmt(level['p99_ms'])} ms, "
+                f"errors {level['errors_by_status'] or 'none'}"
+            )
+    print(
+        f"  raw model (image encoder + grasp decoder, {direct['intra_op_threads']:.0f} threads): "
+        f"{direct['model_ms']:.2f} ms"
+    )
+    print(
+        f"  text stage: cached {direct['text_cached_ms']:.4f} ms (≤ 0.1), "
+        f"new prompt {direct['text_uncached_ms']:.2f} ms (≤ 3)"
+    )
+    ratio = report.get("ratios", {}).get("client_p50_over_model")
+    shown = "-" if ratio is None else f"{ratio:.2f}"
+    print(f"  client p50 (cached, c=1) / model time = {shown} (≤ 1.5)")
+
+
 def write_markdown(report: dict[str, Any], path: Path) -> None:
     header = (
         "| mode | prompts | load | requests | errors | req/s | p50 | p90 | p95 | p99 | "
@@ -559,7 +583,7 @@ def main(argv: list[str] | None = None) -> int:
         if single and single["p50_ms"]:
             ratio = single["p50_ms"] / report["direct_model"]["model_ms"]
             report["ratios"] = {"client_p50_over_model": ratio}
-            print(f"client p50 (cached, c=1) / model time = {ratio:.2f} (target ≤ 1.5)")
+        print_summary(report)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "load.json").write_text(json.dumps(report, indent=2))
     write_markdown(report, args.out / "load.md")
