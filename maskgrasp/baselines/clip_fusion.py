@@ -26,6 +26,7 @@ from torch import Tensor, nn
 
 from maskgrasp.baselines.dense import (
     DenseDecodeConfig,
+    DenseMapModel,
     GraspMapHeads,
     PeakDecoder,
     PresenceHead,
@@ -81,7 +82,7 @@ def conv_bn_relu(in_channels: int, out_channels: int) -> nn.Sequential:
     )
 
 
-class CLIPFusion(DenseGraspLossMixin, nn.Module):
+class CLIPFusion(DenseGraspLossMixin, DenseMapModel, nn.Module):
     """Cross-attention fusion of image tokens and text tokens; the docs/interfaces.md contract."""
 
     def __init__(self, config: CLIPFusionConfig) -> None:
@@ -137,16 +138,6 @@ class CLIPFusion(DenseGraspLossMixin, nn.Module):
         maps = self.heads(features, self.config.input_size)
         maps["pred_presence"] = self.presence(fused, pool_text(text_tokens, text_mask))
         return maps
-
-    def decode(
-        self, image_features: dict[str, Tensor], text_tokens: Tensor, text_mask: Tensor
-    ) -> dict[str, Tensor]:
-        maps = self.decode_maps(image_features, text_tokens, text_mask)
-        return {"pred_presence": maps["pred_presence"], **self.peaks(maps)}
-
-    def forward(self, image: Tensor, text_tokens: Tensor, text_mask: Tensor) -> dict[str, Tensor]:
-        maps = self.decode_maps(self.encode_image(image), text_tokens, text_mask)
-        return {**maps, **self.peaks(maps)}
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ synthetic quality map.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -139,6 +140,27 @@ def gaussian_kernel(sigma: float) -> Tensor:
     profile = torch.exp(-(offsets**2) / (2 * sigma**2))
     kernel = profile[:, None] * profile[None, :]
     return (kernel / kernel.sum())[None, None]
+
+
+class DenseMapModel:
+    """The contract's decode/forward for a model with dense maps decoded at their peaks.
+
+    A subclass provides `encode_image`, `decode_maps` (maps + presence) and `peaks`.
+    """
+
+    encode_image: Callable[[Tensor], dict[str, Tensor]]
+    decode_maps: Callable[[dict[str, Tensor], Tensor, Tensor], dict[str, Tensor]]
+    peaks: Callable[[dict[str, Tensor]], dict[str, Tensor]]
+
+    def decode(
+        self, image_features: dict[str, Tensor], text_tokens: Tensor, text_mask: Tensor
+    ) -> dict[str, Tensor]:
+        maps = self.decode_maps(image_features, text_tokens, text_mask)
+        return {"pred_presence": maps["pred_presence"], **self.peaks(maps)}
+
+    def forward(self, image: Tensor, text_tokens: Tensor, text_mask: Tensor) -> dict[str, Tensor]:
+        maps = self.decode_maps(self.encode_image(image), text_tokens, text_mask)
+        return {**maps, **self.peaks(maps)}
 
 
 class PeakDecoder(nn.Module):

@@ -21,6 +21,7 @@ from torch import Tensor, nn
 
 from maskgrasp.baselines.dense import (
     DenseDecodeConfig,
+    DenseMapModel,
     FiLM,
     GraspMapHeads,
     PeakDecoder,
@@ -36,7 +37,7 @@ class GGCNNTextConfig(DenseDecodeConfig):
     text_dim: int = 384
 
 
-class GGCNNText(DenseGraspLossMixin, nn.Module):
+class GGCNNText(DenseGraspLossMixin, DenseMapModel, nn.Module):
     """GG-CNN with the prompt fused at the bottleneck; the model contract of docs/interfaces.md."""
 
     def __init__(self, config: GGCNNTextConfig) -> None:
@@ -76,16 +77,6 @@ class GGCNNText(DenseGraspLossMixin, nn.Module):
         maps = self.heads(self.decoder(fused), self.config.input_size)
         maps["pred_presence"] = self.presence(fused, sentence)
         return maps
-
-    def decode(
-        self, image_features: dict[str, Tensor], text_tokens: Tensor, text_mask: Tensor
-    ) -> dict[str, Tensor]:
-        maps = self.decode_maps(image_features, text_tokens, text_mask)
-        return {"pred_presence": maps["pred_presence"], **self.peaks(maps)}
-
-    def forward(self, image: Tensor, text_tokens: Tensor, text_mask: Tensor) -> dict[str, Tensor]:
-        maps = self.decode_maps(self.encode_image(image), text_tokens, text_mask)
-        return {**maps, **self.peaks(maps)}
 
 
 if __name__ == "__main__":

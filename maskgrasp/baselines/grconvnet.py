@@ -22,6 +22,7 @@ from torch import Tensor, nn
 
 from maskgrasp.baselines.dense import (
     DenseDecodeConfig,
+    DenseMapModel,
     FiLM,
     GraspMapHeads,
     PeakDecoder,
@@ -74,7 +75,7 @@ def deconv_bn(
     )
 
 
-class GRConvNetText(DenseGraspLossMixin, nn.Module):
+class GRConvNetText(DenseGraspLossMixin, DenseMapModel, nn.Module):
     """GR-ConvNet with the prompt fused at the bottleneck; the model contract of docs/interfaces.md."""
 
     def __init__(self, config: GRConvNetTextConfig) -> None:
@@ -115,16 +116,6 @@ class GRConvNetText(DenseGraspLossMixin, nn.Module):
         maps = self.heads(self.decoder(features), self.config.input_size)
         maps["pred_presence"] = self.presence(features, sentence)
         return maps
-
-    def decode(
-        self, image_features: dict[str, Tensor], text_tokens: Tensor, text_mask: Tensor
-    ) -> dict[str, Tensor]:
-        maps = self.decode_maps(image_features, text_tokens, text_mask)
-        return {"pred_presence": maps["pred_presence"], **self.peaks(maps)}
-
-    def forward(self, image: Tensor, text_tokens: Tensor, text_mask: Tensor) -> dict[str, Tensor]:
-        maps = self.decode_maps(self.encode_image(image), text_tokens, text_mask)
-        return {**maps, **self.peaks(maps)}
 
 
 if __name__ == "__main__":
