@@ -4,7 +4,11 @@ The checks use fresh random inputs with other batch sizes and token counts than 
 example, so a shape baked into the graph shows up here. A grasp network passes when
 
 - presence agrees within `TOLERANCE`, and so do scores and rectangles slot by slot when the
-  graph's proposal slots are fixed (proposals in image order);
+  graph's proposal slots are not ranked by score (e.g. proposals in image order); in such a row
+  the selected set itself may differ by one proposal (a near-tie at the M-th place, or a
+  plateau pixel that is a local peak in one runtime only, shifts the slots between them), so
+  a row that disagrees slot by slot passes when every proposal but at most
+  `MAX_SWAPPED_PER_ROW` pairs with one of the other runtime within `TOLERANCE` (rect + score);
 - onnxruntime ranks the proposals as PyTorch does, up to near-ties (two proposals closer than
   twice the observed score difference may swap: their order is below the numerical precision);
 - when the graph itself sorts its proposals by score (an in-graph peak decode), scores and
@@ -34,6 +38,7 @@ from export.graphs import DECODER_OUTPUTS, GraspModel, TextTransformer
 TOLERANCE = 1e-4
 TIE_GAP = 1e-6
 NEAR_TIE = 1e-3  # slot scores this close may come out in either order
+MAX_SWAPPED_PER_ROW = 1
 CHECK_SHAPES = [(3, 5), (1, 13)]  # (batch, tokens) pairs, neither the example's (2, 8)
 
 
@@ -83,6 +88,21 @@ def unmatched_score_gap(first: np.ndarray, second: np.ndarray, where: np.ndarray
     return worst
 
 
+def unpaired_proposals(
+    first_rects: np.ndarray,
+    first_scores: np.ndarray,
+    second_rects: np.ndarray,
+    second_scores: np.ndarray,
+) -> int:
+    """How many proposals of one row ([M,5] rects, [M] scores) find no partner in the other
+    within `TOLERANCE`, counted in the direction that leaves more unpaired."""
+    first = np.concatenate([first_rects, first_scores[:, None]], axis=1)  # [M,6]
+    second = np.concatenate([second_rects, second_scores[:, None]], axis=1)  # [M,6]
+    distances = np.abs(first[:, None, :] - second[None, :, :]).max(-1)  # [M,M]
+    paired = distances <= TOLERANCE
+    return int(max((~paired.any(1)).sum(), (~paired.any(0)).sum()))
+
+
 def _random_text_mask(batch: int, tokens: int, generator: torch.Generator) -> torch.Tensor:
     lengths = torch.randint(1, tokens + 1, (batch,), generator=generator)
     lengths[0] = tokens
@@ -104,7 +124,7 @@ def check_grasp_network(
     decoder = _session(folder / "grasp_decoder.onnx")
     worst: dict[str, float] = {DECODER_OUTPUTS[key]: 0.0 for key in output_keys}
     worst_tie_gap = 0.0
-    compared_slots, total_slots = 0, 0
+    compared_slots, total_slots, swapped_rows = 0, 0, 0
     for batch, tokens in CHECK_SHAPES:
         image = torch.randn(batch, 3, input_size, input_size, generator=generator)
         text_tokens = torch.randn(batch, tokens, text_dim, generator=generator)
@@ -125,6 +145,26 @@ def check_grasp_network(
             if ranked_in_graph
             else np.ones(expected_scores.shape, bool)
         )
+        expected_rects = reference["pred_rects"].float().numpy()
+        if not ranked_in_graph:
+            slot_error = np.maximum(
+                np.abs(produced["rects"] - expected_rects).max(-1),
+                np.abs(produced["scores"] - expected_scores),
+            )  # [B,M]
+            for row in np.nonzero(slot_error.max(-1) > TOLERANCE)[0]:
+                unpaired = unpaired_proposals(
+                    expected_rects[row],
+                    expected_scores[row],
+                    produced["rects"][row],
+                    produced["scores"][row],
+                )
+                if unpaired > MAX_SWAPPED_PER_ROW:
+                    raise ParityError(
+                        f"{unpaired} proposals of row {row} (batch {batch}) have no "
+                        "counterpart in the other runtime"
+                    )
+                slots[row] = False  # paired above instead of slot by slot
+                swapped_rows += 1
         compared_slots, total_slots = compared_slots + int(slots.sum()), total_slots + slots.size
         for key, name in zip(output_keys, output_names, strict=True):
             expected = reference[key].float().numpy()
@@ -137,10 +177,13 @@ def check_grasp_network(
         if ranked_in_graph:
             beyond = unmatched_score_gap(expected_scores, produced["scores"], ~slots)
             worst["scores"] = max(worst["scores"], beyond)
-        score_error = float(np.abs(produced["scores"][slots] - expected_scores[slots]).max())
+        score_error = float(
+            np.abs(produced["scores"][slots] - expected_scores[slots]).max(initial=0.0)
+        )
         tie_gap = max(TIE_GAP, 2 * score_error)
         worst_tie_gap = max(worst_tie_gap, tie_gap)
-        if not same_ranking(expected_scores, produced["scores"], tie_gap):
+        one_to_one = slots.any(-1) if not ranked_in_graph else np.ones(batch, bool)  # [B]
+        if not same_ranking(expected_scores[one_to_one], produced["scores"][one_to_one], tie_gap):
             raise ParityError(f"onnxruntime ranks proposals differently (batch {batch})")
     if compared_slots == 0:
         raise ParityError("every proposal slot is a near-tie: no rectangle could be compared")
@@ -153,6 +196,7 @@ def check_grasp_network(
         "ranking_tie_gap": worst_tie_gap,
         "rect_slots_compared": compared_slots,
         "rect_slots_total": total_slots,
+        "rows_paired_with_a_swapped_proposal": swapped_rows,
         "tolerance": TOLERANCE,
         "checked_shapes": [{"batch": b, "tokens": k} for b, k in CHECK_SHAPES],
     }
