@@ -62,8 +62,10 @@ class Settings(BaseSettings):
     request_timeout_s: float = Field(default=30.0, gt=0.0, description="answer 504 after this long")
 
     # Overload: inferences run at most this many at once; beyond the queue answer 503 at once.
+    # Eight waiting keeps an accepted request within ~9 model runs of its arrival (the load
+    # target is p99 <= 15x the single-request p50) and still serves 8 concurrent clients.
     max_concurrent_inferences: int = Field(default=1, ge=1, le=64)
-    max_queued_requests: int = Field(default=12, ge=0, le=10_000)
+    max_queued_requests: int = Field(default=8, ge=0, le=10_000)
     retry_after_s: int = Field(default=1, ge=0)
 
     # Text-embedding cache
