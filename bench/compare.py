@@ -54,6 +54,9 @@ class Entry:
     exported: str = ""
     paper_row: str = ""
     shuffle_prompts: bool = False
+    # Why a model has no trained checkpoint (e.g. out of CPU budget): it is then measured for
+    # size and speed with fresh weights and its accuracy cells say this instead of a number.
+    not_trained: str = ""
 
 
 def load_manifest(path: Path) -> tuple[dict[str, Any], list[Entry]]:
@@ -269,6 +272,21 @@ def run(
     started = time.time()
     rows: list[dict[str, Any]] = []
     for entry in entries:
+        if entry.not_trained:
+            from maskgrasp.model.registry import build_model
+
+            print(f"[compare] {entry.name}: not trained ({entry.not_trained})", file=sys.stderr)
+            fresh = build_model(entry.name, {}).eval()
+            rows.append(
+                {
+                    **asdict(entry),
+                    "model_name": entry.name,
+                    "training": {"steps": 0, "batch_size": 0},
+                    **measure_model(fresh, None, runs, warmup),
+                    "accuracy": None,
+                }
+            )
+            continue
         checkpoint_path = resolve(data["base"], entry.checkpoint)
         exported = resolve(data["base"], entry.exported) if entry.exported else None
         print(f"[compare] {entry.name}: {checkpoint_path}", file=sys.stderr)

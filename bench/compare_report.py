@@ -52,6 +52,8 @@ def _flagged_h(seen: float, unseen: float, printed: float) -> str:
 
 def _accuracy_cells(row: dict[str, Any]) -> list[str]:
     accuracy = row["accuracy"]
+    if accuracy is None:
+        return [f"not trained: {row.get('not_trained') or 'no checkpoint'}", "–", "–"]
     return [
         _rate(accuracy["seen"]["success"], accuracy["seen"]["success_ci95"]),
         _rate(accuracy["unseen"]["success"], accuracy["unseen"]["success_ci95"]),
@@ -64,7 +66,9 @@ def _size_cells(row: dict[str, Any]) -> list[str]:
         return ["–"] * 6
     params, latency = row["params"], row["latency_ms"]
     training = row.get("training") or {}
-    budget = f"{training.get('steps')} × {training.get('batch_size')}"
+    budget = (
+        f"{training.get('steps')} × {training.get('batch_size')}" if training.get("steps") else "–"
+    )
     if training.get("segmentation_steps"):
         budget += f" (+{training['segmentation_steps']} seg.)"
     return [
@@ -197,6 +201,8 @@ def render(results: dict[str, Any]) -> str:
     ]
     absent_lines = []
     for row in models:
+        if row["accuracy"] is None:
+            continue
         absent = row["accuracy"]["absent"]
         absent_lines.append(
             [

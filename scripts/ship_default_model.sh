@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Turn the trained MaskGrasp run into the shipped models/default: calibrate on the held-out
+# validation split, evaluate on benchmark v1 (Seen / Unseen / H, absent targets), export to ONNX
+# with the int8 text encoder, and check the quantised artifact against the fp32 checkpoint.
+#   scripts/ship_default_model.sh [RUN_DIR]     (default runs/maskgrasp)
+# Needs the benchmark-v1 folders of docs/data.md under data/bench_v1/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+run="${1:-runs/maskgrasp}"
+mkdir -p results docs/figures data/bench_v1/test
+ln -sfn ../test_seen data/bench_v1/test/seen
+ln -sfn ../test_unseen data/bench_v1/test/unseen
+python -m maskgrasp.calibration --checkpoint "$run/model.pt" --data data/bench_v1/val \
+  --test-data data/bench_v1/test --limit "${CALIBRATION_LIMIT:-400}" \
+  --out results/calibration.json --plot docs/figures/reliability.png
+python -m maskgrasp.evaluate --data data/bench_v1/test --checkpoint "$run/model.pt" --split all \
+  --calibration results/calibration.json --json results/maskgrasp_default_eval.json
+python -m export --checkpoint "$run/model.pt" --out models/default --quantize-text int8 \
+  --metrics results/maskgrasp_default_eval.json --calibration results/calibration.json
+python -m bench.quantization --checkpoint "$run/model.pt" --model models/default \
+  --data data/bench_v1/test --limit "${QUANTIZATION_LIMIT:-400}" --json results/quantization.json
