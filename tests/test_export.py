@@ -162,7 +162,9 @@ def test_command_line_exports_every_registered_model(
     names = registered_models()
     assert "maskgrasp" in names
     for name in names:
-        wanted = {"text_dim": 32, "pretrained_backbone": False}
+        # The offline ImageNet backbone, as every real export has: a random one gives nearly
+        # constant feature maps whose ties flip the in-graph proposal top-k between runtimes.
+        wanted = {"text_dim": 32, "pretrained_backbone": True}
         known = config_dict(build_model(name, {}))  # each model's own config fields
         model = build_model(name, {key: value for key, value in wanted.items() if key in known})
         # Fresh initialisations hold exact ties (zero biases, flat maps after ReLU) that an
