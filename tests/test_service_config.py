@@ -111,7 +111,7 @@ def test_overload_is_503_at_once_and_slow_requests_504(default_model_dir: Path) 
     env = {
         "MASKGRASP_MAX_CONCURRENT_INFERENCES": "1",
         "MASKGRASP_MAX_QUEUED_REQUESTS": "0",
-        "MASKGRASP_REQUEST_TIMEOUT_S": "0.02",
+        "MASKGRASP_REQUEST_TIMEOUT_S": "0.001",  # far below one model run (≥ 7 ms)
     }
     buffer = io.BytesIO()
     Image.new("RGB", (1600, 1200), (120, 80, 60)).save(buffer, "JPEG")
