@@ -355,11 +355,6 @@ def run_stage(
                     handle.write(json.dumps(record) + "\n")
         if rank == 0 and (step % int(train["checkpoint_every"]) == 0 or step == total):
             save_last(core, optimizer, recipe, text, stage, step, out_dir)
-        if rank == 0 and stage == "grasp" and step in train.get("snapshot_steps", []):
-            # A model-only copy at a fixed step: the comparison trains every model for the
-            # same number of steps, and this run's early checkpoint is MaskGrasp's entry.
-            snapshot = model_checkpoint(core, recipe, text, stage, step, {})
-            torch.save(snapshot, out_dir / f"model_step{step}.pt")
     progress.close()
     state.clear()
     if rank == 0 and stage == "segmentation":

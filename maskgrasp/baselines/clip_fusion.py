@@ -31,6 +31,7 @@ from maskgrasp.baselines.dense import (
     PeakDecoder,
     PresenceHead,
     pool_text,
+    print_demo,
 )
 from maskgrasp.baselines.losses import DenseGraspLossMixin
 from maskgrasp.model.backbone import TAP_CHANNELS, Backbone
@@ -141,8 +142,4 @@ class CLIPFusion(DenseGraspLossMixin, DenseMapModel, nn.Module):
 
 
 if __name__ == "__main__":
-    model = CLIPFusion(CLIPFusionConfig()).eval()
-    print("parameters", sum(p.numel() for p in model.parameters()))
-    with torch.inference_mode():
-        outputs = model(torch.randn(1, 3, 224, 224), torch.randn(1, 6, 384), torch.ones(1, 6))
-    print({key: tuple(value.shape) for key, value in outputs.items()})
+    print_demo(CLIPFusion(CLIPFusionConfig()))

@@ -163,6 +163,15 @@ class DenseMapModel:
         return {**maps, **self.peaks(maps)}
 
 
+def print_demo(model: nn.Module) -> None:
+    """The baselines' `python -m` check: parameter count and output shapes of one forward."""
+    model.eval()
+    print("parameters", sum(p.numel() for p in model.parameters()))
+    with torch.inference_mode():
+        outputs = model(torch.randn(1, 3, 224, 224), torch.randn(1, 6, 384), torch.ones(1, 6))
+    print({key: tuple(value.shape) for key, value in outputs.items()})
+
+
 class PeakDecoder(nn.Module):
     """Dense maps [B,S,S] → ranked rectangles [B,M,5], logits [B,M] and an attention map."""
 

@@ -27,6 +27,7 @@ from maskgrasp.baselines.dense import (
     PeakDecoder,
     PresenceHead,
     pool_text,
+    print_demo,
 )
 from maskgrasp.baselines.losses import DenseGraspLossMixin
 
@@ -80,10 +81,4 @@ class GGCNNText(DenseGraspLossMixin, DenseMapModel, nn.Module):
 
 
 if __name__ == "__main__":
-    import torch
-
-    model = GGCNNText(GGCNNTextConfig()).eval()
-    print("parameters", sum(p.numel() for p in model.parameters()))
-    with torch.inference_mode():
-        outputs = model(torch.randn(1, 3, 224, 224), torch.randn(1, 6, 384), torch.ones(1, 6))
-    print({key: tuple(value.shape) for key, value in outputs.items()})
+    print_demo(GGCNNText(GGCNNTextConfig()))
