@@ -23,9 +23,9 @@ import torch
 from export import card as card_module
 from export import graphs, parity
 from export.graphs import GraspModel, TextTransformer
+from maskgrasp.data import IMAGENET_MEAN, IMAGENET_STD
+from maskgrasp.preprocess import RESAMPLING
 
-IMAGENET_MEAN = [0.485, 0.456, 0.406]
-IMAGENET_STD = [0.229, 0.224, 0.225]
 # Typical instructions, to measure what int8 does to real prompts (not only random token ids).
 SAMPLE_PROMPTS = [
     "pick up the red mug by its handle",
@@ -54,7 +54,6 @@ class ExportOptions:
     metrics: dict[str, Any] | None = None
     calibration: dict[str, Any] | None = None
     provenance: dict[str, Any] = field(default_factory=dict)
-    pad_value: int = 114
     seed: int = 0
 
 
@@ -222,11 +221,11 @@ def export_model_folder(
             text_encoder_name=text_encoder_dir.name,
             parity_report={"grasp_network": grasp_report, "text_encoder": text_report},
             preprocess={
-                "mean": IMAGENET_MEAN,
-                "std": IMAGENET_STD,
-                "pad_value": options.pad_value,
+                "mean": list(IMAGENET_MEAN),
+                "std": list(IMAGENET_STD),
                 "color": "RGB",
                 "resize": "letterbox",
+                "resampling": RESAMPLING,
             },
         )
         (staging / "card.json").write_text(json.dumps(card, indent=2) + "\n")

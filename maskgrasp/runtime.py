@@ -1,4 +1,4 @@
-"""Torch-free inference on an exported model folder (numpy + onnxruntime + tokenizers + Pillow).
+"""Torch-free inference on an exported model folder (numpy, OpenCV, onnxruntime, tokenizers).
 
 The folder is the contract of docs/interfaces.md: image_encoder.onnx, grasp_decoder.onnx,
 text_encoder.onnx with tokenizer/tokenizer.json, and card.json. `GraspRuntime` checks every
@@ -7,7 +7,7 @@ creates one onnxruntime session per graph, and offers the stages separately so t
 time and cache them:
 
     runtime = GraspRuntime("models/default")
-    image, letterbox = runtime.preprocess(pil_image)          # [1,3,S,S], geometry.Letterbox
+    image, letterbox = runtime.preprocess(pil_image)          # [1,3,S,S], resampled as in training
     tokens, mask = runtime.pad_text(runtime.encode_text(["the red mug"]))
     outputs = runtime.run_grasp_network(image, tokens, mask)  # encoder once, decoder batch P
     result = runtime.postprocess(outputs, 0, letterbox, top_k=5)
@@ -36,6 +36,7 @@ from PIL import Image
 from tokenizers import Tokenizer
 
 from maskgrasp import geometry
+from maskgrasp.preprocess import model_input
 
 FloatArray = NDArray[np.float32]
 GripperFilter = Callable[[NDArray[np.float64]], NDArray[np.bool_]]
@@ -122,9 +123,8 @@ class GraspRuntime:
         self.intra_op_threads = intra_op_threads or default_intra_op_threads()
         preprocess = self.card["preprocess"]
         self.input_size = int(self.card["input_size"])
-        self.mean = np.asarray(preprocess["mean"], dtype=np.float32).reshape(3, 1, 1)
-        self.std = np.asarray(preprocess["std"], dtype=np.float32).reshape(3, 1, 1)
-        self.pad_value = int(preprocess.get("pad_value", 114))
+        self.mean = np.asarray(preprocess["mean"], dtype=np.float32)
+        self.std = np.asarray(preprocess["std"], dtype=np.float32)
         calibration = self.card.get("calibration") or {}
         self.score_temperature = float(calibration.get("score_temperature", 1.0))
         self.presence_temperature = float(calibration.get("presence_temperature", 1.0))
@@ -192,14 +192,7 @@ class GraspRuntime:
         decoded at a reduced scale (a JPEG draft); by default the image's own size.
         """
         rgb = image if image.mode == "RGB" else image.convert("RGB")
-        width, height = original_size or (rgb.width, rgb.height)
-        letterbox = geometry.Letterbox.fit(width, height, self.input_size)
-        scaled = rgb.resize(letterbox.scaled_size, Image.Resampling.BILINEAR)
-        canvas = Image.new("RGB", (self.input_size, self.input_size), (self.pad_value,) * 3)
-        canvas.paste(scaled, (int(letterbox.pad_x), int(letterbox.pad_y)))
-        pixels = np.asarray(canvas, dtype=np.float32).transpose(2, 0, 1) / 255.0  # [3,S,S]
-        normalised = (pixels - self.mean) / self.std
-        return normalised[None].astype(np.float32), letterbox  # [1,3,S,S]
+        return model_input(np.asarray(rgb), self.input_size, self.mean, self.std, original_size)
 
     def tokenize(self, prompts: Sequence[str]) -> dict[str, NDArray[np.int64]]:
         """Token ids padded to the longest prompt of the batch (int64 [P,K])."""

@@ -3,7 +3,8 @@
 ``Image.open`` reads only the header, so width × height is known (and refused with 413) before
 a decompression bomb is expanded; ``Image.MAX_IMAGE_PIXELS`` is set to the same limit as a
 second guard. Accepted formats: JPEG (multi-picture MPO files from phone cameras too: their
-first picture), PNG, WebP and BMP (no opencv in the service).
+first picture), PNG, WebP and BMP, decoded by Pillow; the resampling to the model input is
+maskgrasp/preprocess.py (OpenCV, as in training).
 
 What the model sees is the picture as displayed: an EXIF orientation is applied (so a sideways
 phone photo is upright, and the answer's width × height are the displayed ones), and 16-bit

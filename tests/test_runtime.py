@@ -63,6 +63,31 @@ def test_runtime_matches_pytorch_end_to_end(
     assert letterbox.scale == pytest.approx(64 / 160)
 
 
+@pytest.mark.parametrize("size", [(160, 96), (96, 160), (64, 64)])
+def test_runtime_input_is_the_training_input(tiny_model_dir: Path, size: tuple[int, int]) -> None:
+    # The service must resample exactly as training did: a Pillow resize here once changed
+    # the trained model's top-1 grasp on ~45% of test prompts.
+    from maskgrasp.data.dataset import RawSample, make_item
+
+    runtime = GraspRuntime(tiny_model_dir, intra_op_threads=1)
+    image = scene_image(*size)
+    pixels = np.asarray(image)
+    raw = RawSample(
+        image=pixels,
+        prompt="the red block",
+        present=True,
+        target_grasps=np.zeros((0, 5), np.float32),
+        all_grasps=np.zeros((0, 5), np.float32),
+        instance_masks=[],
+        target_mask=np.zeros(pixels.shape[:2], bool),
+        sample_id="s",
+        category="block",
+    )
+    served, _ = runtime.preprocess(image)
+    trained = make_item(raw, runtime.input_size)["image"].numpy()
+    np.testing.assert_array_equal(served[0], trained)
+
+
 def test_multi_prompt_batch_equals_single_prompt_runs(tiny_model_dir: Path) -> None:
     runtime = GraspRuntime(tiny_model_dir, intra_op_threads=1)
     image = scene_image()

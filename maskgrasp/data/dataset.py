@@ -38,6 +38,7 @@ from maskgrasp.data.layout import (
 from maskgrasp.data.prompts import mirror_prompt
 from maskgrasp.data.scene import Scene, generate_scene
 from maskgrasp.geometry import Letterbox, wrap_angle
+from maskgrasp.preprocess import letterbox_matrix, normalise, pixel_centre_warp, warp_image
 
 __all__ = [
     "IMAGENET_MEAN",
@@ -83,7 +84,7 @@ def _affine(
 ) -> tuple[np.ndarray, bool, float, float]:
     """3×3 source→input matrix, and the flip, rotation (rad, CCW displayed) and scale in it."""
     box = Letterbox.fit(width, height, size)
-    matrix = np.array([[box.scale, 0, box.pad_x], [0, box.scale, box.pad_y], [0, 0, 1]])
+    matrix = letterbox_matrix(box, width, height)
     flip, rotation, zoom = False, 0.0, 1.0
     if augment.enabled and rng is not None:
         flip = bool(rng.random() < augment.flip_probability)
@@ -136,20 +137,10 @@ def make_item(
     augment = augment or Augmentation()
     height, width = raw.image.shape[:2]
     matrix, flip, rotation, scale = _affine(width, height, size, rng, augment)
-    # The matrix maps continuous coordinates (pixel i covers [i, i+1)); OpenCV samples at
-    # integer pixel centres, so the image warp is the same map shifted by half a pixel.
-    half = np.array([[1.0, 0, 0.5], [0, 1, 0.5], [0, 0, 1]])
-    warp = (np.linalg.inv(half) @ matrix @ half)[:2]
-    image = cv2.warpAffine(
-        raw.image,
-        warp,
-        (size, size),
-        flags=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    ).astype(np.float32)
+    image = warp_image(raw.image, matrix, size)
     if augment.enabled and rng is not None:
         image = _jitter(image, rng, augment)
-    normalised = (image / 255.0 - _MEAN) / _STD  # [S, S, 3]
+    normalised = normalise(image, _MEAN, _STD)  # [3, S, S]
     masks = [*raw.instance_masks, raw.target_mask]
     if masks:
         stacked = np.stack(masks, axis=2).astype(np.float32)  # [H, W, I+1]
@@ -158,7 +149,7 @@ def make_item(
             [
                 cv2.warpAffine(
                     stacked[:, :, i : i + 4],
-                    warp,
+                    pixel_centre_warp(matrix),
                     (size, size),
                     flags=cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_CONSTANT,
@@ -172,7 +163,7 @@ def make_item(
         binary = np.zeros((1, size, size), np.float32)
     prompt = mirror_prompt(raw.prompt) if flip else raw.prompt
     return {
-        "image": torch.from_numpy(np.ascontiguousarray(normalised.transpose(2, 0, 1))),
+        "image": torch.from_numpy(normalised),
         "prompt": prompt,
         "gt_present": bool(raw.present),
         "gt_grasps": torch.from_numpy(

@@ -1,0 +1,95 @@
+"""Image → model input: the one resampling used by training, evaluation and the service.
+
+numpy + OpenCV, no torch, so `maskgrasp.runtime` (and the service) import it too. A model
+answers best on inputs resampled exactly as in training; an earlier runtime that resized with
+Pillow's antialiased filter instead changed the top-1 grasp on ~45% of test prompts against
+the same checkpoint (bench.quantization), so the runtime now calls this module.
+
+The input is an affine warp of the source image (`cv2.warpAffine`, bilinear, borders
+replicated) by a 3×3 source→input matrix in the continuous pixel coordinates of
+maskgrasp.geometry (pixel i covers [i, i+1)). Without augmentation the matrix is the letterbox
+scale and offset; training composes flips, rotations and zooms into it
+(maskgrasp.data.dataset). `cv2.INTER_AREA` is not a warpAffine mode (OpenCV falls back to
+bilinear), so training always sampled bilinearly, without antialiasing, and so does this.
+
+    python -m maskgrasp.preprocess IMAGE   # prints the model input's shape and statistics
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from maskgrasp.geometry import Letterbox
+
+FloatArray = NDArray[np.float32]
+# OpenCV samples at integer pixel centres; our coordinates put pixel centres at i + 0.5.
+_HALF_PIXEL = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]])
+RESAMPLING = "cv2.warpAffine bilinear, border replicate, half-pixel centres"
+
+
+def letterbox_matrix(box: Letterbox, image_width: int, image_height: int) -> NDArray[np.float64]:
+    """3×3 matrix taking an `image_width`×`image_height` picture into `box`'s input square.
+
+    The picture may be a reduced decode (a JPEG draft) of the `box.width`×`box.height`
+    original; the matrix then scales each axis so the picture lands where the original would.
+    """
+    # Exactly box.scale for a full decode, so training and serving build the same matrix.
+    scale_x = box.scale if image_width == box.width else box.scale * box.width / image_width
+    scale_y = box.scale if image_height == box.height else box.scale * box.height / image_height
+    return np.array([[scale_x, 0.0, box.pad_x], [0.0, scale_y, box.pad_y], [0.0, 0.0, 1.0]])
+
+
+def pixel_centre_warp(matrix: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Our continuous-coordinate matrix → the 2×3 matrix OpenCV's warp functions expect."""
+    return (np.linalg.inv(_HALF_PIXEL) @ matrix @ _HALF_PIXEL)[:2]
+
+
+def warp_image(image: NDArray[Any], matrix: NDArray[np.float64], size: int) -> FloatArray:
+    """RGB uint8 [H,W,3] → float32 [S,S,3] in 0..255, resampled as in training."""
+    return cv2.warpAffine(
+        np.ascontiguousarray(image),
+        pixel_centre_warp(matrix),
+        (size, size),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    ).astype(np.float32)
+
+
+def normalise(pixels: FloatArray, mean: NDArray[Any], std: NDArray[Any]) -> FloatArray:
+    """[S,S,3] in 0..255 → ImageNet-normalised channels-first [3,S,S] float32."""
+    scaled = (pixels / 255.0 - np.asarray(mean, np.float32)) / np.asarray(std, np.float32)
+    return np.ascontiguousarray(scaled.transpose(2, 0, 1), dtype=np.float32)  # [3,S,S]
+
+
+def model_input(
+    image: NDArray[Any],
+    size: int,
+    mean: NDArray[Any],
+    std: NDArray[Any],
+    original_size: tuple[int, int] | None = None,
+) -> tuple[FloatArray, Letterbox]:
+    """RGB uint8 [H,W,3] → ([1,3,S,S] float32, the letterbox of the original image).
+
+    `original_size` (width, height) is the size answers are mapped back to when `image` is a
+    reduced decode of a larger picture; by default the image's own size.
+    """
+    height, width = image.shape[:2]
+    original_width, original_height = original_size or (width, height)
+    box = Letterbox.fit(original_width, original_height, size)
+    pixels = warp_image(image, letterbox_matrix(box, width, height), size)
+    return normalise(pixels, mean, std)[None], box  # [1,3,S,S]
+
+
+if __name__ == "__main__":
+    from PIL import Image
+
+    from maskgrasp.data import IMAGENET_MEAN, IMAGENET_STD
+
+    picture = np.asarray(Image.open(sys.argv[1]).convert("RGB"))
+    tensor, letterbox = model_input(picture, 224, np.array(IMAGENET_MEAN), np.array(IMAGENET_STD))
+    print(tensor.shape, f"mean {tensor.mean():.3f} std {tensor.std():.3f}", letterbox)
