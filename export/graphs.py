@@ -165,17 +165,7 @@ def export_text_encoder(
 
 
 def quantize_text_encoder_int8(fp32_path: Path, int8_path: Path) -> None:
-    """Dynamic int8 weights for the text encoder: ~4x smaller (90 → 23 MB for MiniLM).
+    """Weight-only int8 text encoder (export.weight_int8): ~4x smaller, fp32 arithmetic."""
+    from export.weight_int8 import quantize_file
 
-    Gather is included because the word-embedding table is half of MiniLM's bytes; per-channel
-    scales keep the drift against fp32 about three times smaller than per-tensor ones.
-    """
-    from onnxruntime.quantization import QuantType, quantize_dynamic
-
-    quantize_dynamic(
-        str(fp32_path),
-        str(int8_path),
-        weight_type=QuantType.QInt8,
-        op_types_to_quantize=["MatMul", "Gemm", "Gather"],
-        per_channel=True,
-    )
+    quantize_file(fp32_path, int8_path)

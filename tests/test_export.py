@@ -133,6 +133,46 @@ def test_int8_text_encoder_is_smaller_and_recorded(
     assert not (tmp_path / "int8" / "text_encoder.int8.onnx").exists()
 
 
+def test_weight_only_int8_keeps_fp32_arithmetic_and_small_drift() -> None:
+    import onnxruntime as ort
+    from onnx import TensorProto, helper, numpy_helper
+
+    from export.weight_int8 import quantize_weights_int8
+
+    rng = np.random.default_rng(0)
+    table = (rng.normal(size=(300, 64)) * rng.uniform(0.1, 3, (300, 1))).astype(np.float32)
+    weight = rng.normal(size=(64, 96)).astype(np.float32)
+    graph = helper.make_graph(
+        [
+            helper.make_node("Gather", ["table", "ids"], ["embedded"]),
+            helper.make_node("MatMul", ["embedded", "weight"], ["out"]),
+        ],
+        "g",
+        [helper.make_tensor_value_info("ids", TensorProto.INT64, [None])],
+        [helper.make_tensor_value_info("out", TensorProto.FLOAT, [None, 96])],
+        [numpy_helper.from_array(table, "table"), numpy_helper.from_array(weight, "weight")],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    fp32_bytes = model.ByteSize()
+    ids = rng.integers(0, 300, 50)
+    session = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
+    expected = session.run(None, {"ids": ids})[0]
+    assert quantize_weights_int8(model) == 2
+    assert model.ByteSize() < fp32_bytes / 3
+    # int8 storage only: no operator quantises activations at run time.
+    assert {node.op_type for node in model.graph.node} == {
+        "Gather",
+        "MatMul",
+        "Cast",
+        "Mul",
+        "Reshape",
+    }
+    session = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
+    produced = session.run(None, {"ids": ids})[0]
+    relative = np.abs(produced - expected).max() / np.abs(expected).max()
+    assert 0 < relative < 0.02
+
+
 def test_parity_failure_writes_no_card(tmp_path: Path, tiny_text_encoder_dir: Path) -> None:
     model = build_tiny_grasp_model()
     original_decode = model.decode
