@@ -6,7 +6,11 @@
 On the held-out VAL_DIR it fits one temperature for the top grasp's score ("is the top
 grasp a success?", present prompts) and one for the presence logit ("is the target in the
 scene?"), by minimising the binary negative log-likelihood, then picks the presence threshold
-with the best accuracy. Expected calibration error (15 equal-width bins) and a reliability
+for the robot's sake: the lowest one whose false-grasp rate on the validation split's absent
+prompts is at most `--max-false-grasp-rate` (default 0.10), so a prompt naming something not
+on the table yields "not found" at least nine times in ten; the cost is the share of present
+targets also called absent, which the report gives (`presence_operating_point`) with the
+presence AUROC and the best-accuracy threshold for comparison. Expected calibration error (15 equal-width bins) and a reliability
 plot are reported before and after scaling, on TEST_DIR when given (else on VAL_DIR, which
 the report says). The JSON keys `score_temperature`, `presence_temperature` and
 `presence_threshold` are what export puts into the model card.
@@ -22,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from maskgrasp.evaluate import CheckpointPredictor, Record, collect_records, split_datasets
+from maskgrasp.metrics import auroc
 
 BINS = 15
 
@@ -76,6 +81,34 @@ def best_threshold(probabilities: np.ndarray, labels: np.ndarray) -> float:
     )
 
 
+def false_grasp_threshold(
+    probabilities: np.ndarray, labels: np.ndarray, max_false_grasp_rate: float
+) -> float:
+    """The lowest threshold whose false-grasp rate on absent prompts is ≤ the target.
+
+    A prompt is answered (grasps offered) when its presence probability ≥ the threshold; the
+    false-grasp rate is the share of absent prompts answered. Lower thresholds answer more
+    present prompts, so the lowest admissible one is the most useful.
+    """
+    absent = probabilities[labels < 0.5]
+    if len(absent) == 0:
+        return 0.5
+    candidates = np.round(np.linspace(0.01, 0.99, 99), 2)
+    admissible = [c for c in candidates if (absent >= c).mean() <= max_false_grasp_rate]
+    return float(admissible[0]) if admissible else 0.99
+
+
+def operating_point(probabilities: np.ndarray, labels: np.ndarray, threshold: float) -> dict:
+    """What a threshold does: absent prompts answered, present prompts answered."""
+    answered = probabilities >= threshold
+    present = labels >= 0.5
+    return {
+        "threshold": threshold,
+        "false_grasp_rate": float(answered[~present].mean()) if (~present).any() else None,
+        "present_answered_rate": float(answered[present].mean()) if present.any() else None,
+    }
+
+
 def targets(records: list[Record]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     present = [r for r in records if r.present]
     return {
@@ -118,21 +151,32 @@ def reliability_plot(curves: dict[str, dict[str, list[dict[str, float]]]], path:
 
 
 def calibrate(
-    val_records: list[Record], test_records: list[Record] | None = None, plot: Path | None = None
+    val_records: list[Record],
+    test_records: list[Record] | None = None,
+    plot: Path | None = None,
+    max_false_grasp_rate: float = 0.10,
 ) -> dict[str, Any]:
     """Fit on validation records, measure on test records (or validation again)."""
     fit = targets(val_records)
     score_temperature = fit_temperature(*fit["score"])
     presence_temperature = fit_temperature(*fit["presence"])
     presence_logits, present = fit["presence"]
-    threshold = best_threshold(sigmoid(presence_logits / presence_temperature), present)
+    val_presence = sigmoid(presence_logits / presence_temperature)
+    threshold = false_grasp_threshold(val_presence, present, max_false_grasp_rate)
     measured_on = "test" if test_records is not None else "validation"
     measure = targets(test_records if test_records is not None else val_records)
     temperatures = {"score": score_temperature, "presence": presence_temperature}
+    measured_presence = sigmoid(measure["presence"][0] / presence_temperature)
     report: dict[str, Any] = {
         "score_temperature": score_temperature,
         "presence_temperature": presence_temperature,
         "presence_threshold": threshold,
+        "presence_threshold_rule": f"lowest with validation false-grasp rate <= {max_false_grasp_rate}",
+        "presence_threshold_best_accuracy": best_threshold(val_presence, present),
+        "presence_auroc": auroc(measured_presence, measure["presence"][1]),
+        "presence_operating_point": operating_point(
+            measured_presence, measure["presence"][1], threshold
+        ),
         "fitted_on": {"prompts": len(val_records), "present": int(present.sum())},
         "measured_on": measured_on,
         "ece": {},
@@ -172,20 +216,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", required=True, type=Path)
     parser.add_argument("--plot", type=Path, help="reliability plot PNG (default: next to --out)")
     parser.add_argument("--limit", type=int, help="at most N prompts per split")
+    parser.add_argument(
+        "--max-false-grasp-rate",
+        type=float,
+        default=0.10,
+        help="the presence threshold answers at most this share of absent prompts (validation)",
+    )
     parser.add_argument("--device", default="cpu")
     args = parser.parse_args(argv)
     predictor = CheckpointPredictor(args.checkpoint, args.device)
     val_records = records_for(predictor, args.data, args.limit)
     test_records = records_for(predictor, args.test_data, args.limit) if args.test_data else None
     plot = args.plot or args.out.with_suffix(".png")
-    report = calibrate(val_records, test_records, plot)
+    report = calibrate(val_records, test_records, plot, args.max_false_grasp_rate)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
     print(
         json.dumps(
             {
                 k: report[k]
-                for k in ("score_temperature", "presence_temperature", "presence_threshold", "ece")
+                for k in (
+                    "score_temperature",
+                    "presence_temperature",
+                    "presence_threshold",
+                    "presence_auroc",
+                    "presence_operating_point",
+                    "ece",
+                )
             },
             indent=2,
         )

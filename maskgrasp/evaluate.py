@@ -25,7 +25,13 @@ from typing import Any, Protocol
 import numpy as np
 
 from maskgrasp import geometry
-from maskgrasp.metrics import bootstrap_interval, grasp_success, harmonic_mean, top_k_success
+from maskgrasp.metrics import (
+    auroc,
+    bootstrap_interval,
+    grasp_success,
+    harmonic_mean,
+    top_k_success,
+)
 
 NMS_IOU = 0.3
 
@@ -198,6 +204,10 @@ def summarise(
         "absent_false_grasp_rate": rate(false_grasp),
         "absent_false_grasp_rate_ci95": interval(false_grasp),
         "success_at_presence_threshold": rate(gated),
+        # How well presence alone separates present from absent targets (0.5 = chance).
+        "presence_auroc": auroc(
+            np.array([r.presence for r in records]), present_flags.astype(float)
+        ),
     }
 
 
