@@ -15,7 +15,7 @@ import torch
 
 from maskgrasp.baselines import BASELINES, build_baseline
 from maskgrasp.baselines.dense import DenseDecodeConfig, PeakDecoder
-from maskgrasp.baselines.losses import grasp_target_maps
+from maskgrasp.baselines.losses import dense_grasp_losses, grasp_target_maps
 from maskgrasp.data.dataset import SyntheticSceneDataset, collate_samples
 from maskgrasp.geometry import to_grasp_anything
 from maskgrasp.metrics import grasp_success
@@ -147,6 +147,24 @@ def test_target_maps_decode_back_into_successful_grasps(scene_batch: dict) -> No
     for index in torch.nonzero(~scene_batch["gt_present"]).flatten().tolist():
         assert maps["quality_map"][index].sum() == 0, "an absent target has no grasp pixels"
         assert torch.sigmoid(decoded["pred_scores"][index, 0]) < 0.01
+
+
+def test_the_all_zero_map_is_not_a_cheap_answer(scene_batch: dict) -> None:
+    """Class-balanced quality loss: predicting "no grasp anywhere" costs about 0.5 per target."""
+    size = scene_batch["image"].shape[-1]
+    present = scene_batch["gt_present"]
+    batch = {key: value[present] for key, value in scene_batch.items() if torch.is_tensor(value)}
+    zeros = torch.zeros(int(present.sum()), size, size)
+    outputs = {
+        "quality_map": zeros,
+        "cos_map": zeros,
+        "sin_map": zeros,
+        "width_map": zeros,
+        "pred_presence": torch.zeros(int(present.sum())),
+    }
+    losses = dense_grasp_losses(outputs, batch, width_scale=size / 2)
+    # smooth-L1(0, 1) = 0.5 on every positive pixel; zero on the negatives.
+    torch.testing.assert_close(losses["quality_loss"], torch.tensor(0.5))
 
 
 def test_target_maps_follow_the_angle_convention() -> None:

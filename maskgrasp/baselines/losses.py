@@ -9,10 +9,17 @@ map that lights up a distractor is wrong and the prompt has to pick the object:
 * cos 2θ, sin 2θ and opening / width_scale (clipped to [0, 1]) on the same pixels, 0 elsewhere;
   where centre regions overlap the later grasp wins, as GR-ConvNet's loader overwrites.
 
-The loss is the sum of the four smooth-L1 map losses (mean over pixels) and the binary
-cross-entropy of the presence logit against `gt_present`, weighted by the config's
-`presence_loss_weight` (0.1). Absent prompts have no grasps, so
-their maps are all zero: the model must keep quiet for them.
+The loss is the sum of four smooth-L1 map losses and the binary cross-entropy of the presence
+logit against `gt_present`, weighted by the config's `presence_loss_weight` (0.1). Absent
+prompts have no grasps, so their maps are all zero: the model must keep quiet for them.
+
+One deliberate change from GR-ConvNet's recipe (a mean over all pixels): here a target's centre
+regions cover ~0.5% of the map, and with that mean the baselines learned the all-zero map
+within our budget (300 steps: quality max 0.007, no grasp found on any test prompt). So the
+quality loss is class-balanced, the mean over positive pixels plus the mean over negative
+pixels, and the cos, sin and width losses are means over positive pixels only (elsewhere they
+are undefined). Positives are the pixels of the batch's target regions; a batch without any
+(all absent) falls back to the plain mean.
 
 The trainer calls ``model.compute_losses(outputs, batch)`` with the outputs of
 ``model(image, text_tokens, text_mask)`` and the collated batch; it returns named scalar
@@ -72,6 +79,14 @@ def grasp_target_maps(
     return targets
 
 
+def balanced_loss(predicted: Tensor, target: Tensor, positive: Tensor) -> Tensor:
+    """Smooth-L1, the mean over positive pixels plus the mean over negative pixels."""
+    error = F.smooth_l1_loss(predicted, target, reduction="none")  # [B,S,S]
+    if not positive.any() or positive.all():
+        return error.mean()
+    return error[positive].mean() + error[~positive].mean()
+
+
 def dense_grasp_losses(
     outputs: dict[str, Tensor],
     batch: dict[str, Any],
@@ -84,10 +99,15 @@ def dense_grasp_losses(
     grasps = batch["gt_grasps"].to(quality.device)
     valid = batch["gt_grasps_valid"].to(quality.device).bool()
     targets = grasp_target_maps(grasps, valid, size, width_scale)
+    positive = targets["quality_map"] > 0.5  # [B,S,S]
     losses = {
-        name.removesuffix("_map") + "_loss": F.smooth_l1_loss(outputs[name], target)
-        for name, target in targets.items()
+        "quality_loss": balanced_loss(outputs["quality_map"], targets["quality_map"], positive)
     }
+    for name in ("cos_map", "sin_map", "width_map"):
+        error = F.smooth_l1_loss(outputs[name], targets[name], reduction="none")  # [B,S,S]
+        losses[name.removesuffix("_map") + "_loss"] = (
+            error[positive].mean() if positive.any() else error.mean()
+        )
     present = torch.as_tensor(batch["gt_present"], device=quality.device).to(quality.dtype)
     losses["presence_loss"] = F.binary_cross_entropy_with_logits(outputs["pred_presence"], present)
     map_total = sum(value for key, value in losses.items() if key != "presence_loss")
