@@ -36,15 +36,15 @@ import time
 import uuid
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import h11
 import httpx
 import numpy as np
 from PIL import Image, ImageDraw
 
+from bench.load_http import Sample, raw_post, raw_request
+from bench.load_report import STAGES, fmt, print_level, print_summary, write_markdown, write_plot
 from maskgrasp_client import AsyncGraspClient, PreparedRequest, prepare_grasp_request
 
 CACHED_PROMPT = "pick up the red mug by its handle"
@@ -60,14 +60,6 @@ MULTI_PROMPTS = [
 ]
 COLOURS = ["red", "blue", "green", "yellow", "black", "white", "orange", "purple"]
 OBJECTS = ["mug", "box", "bottle", "banana", "bowl", "remote", "ball", "spoon"]
-STAGES = ("decode", "text", "model", "postprocess", "total")
-
-
-@dataclass
-class Sample:
-    status: int  # 0 = transport failure
-    latency_ms: float
-    timing_ms: dict[str, float] | None
 
 
 def make_test_image(width: int = 640, height: int = 480, seed: int = 0) -> bytes:
@@ -134,60 +126,6 @@ async def timed_post(client: AsyncGraspClient, body: PreparedRequest) -> Sample:
     if response.status_code == 200:
         timing = response.json().get("timing_ms")
     return Sample(response.status_code, latency, timing)
-
-
-@dataclass(frozen=True)
-class RawRequest:
-    """One POST /grasp as h11 request headers and body bytes, built once for a burst."""
-
-    host: str
-    port: int
-    headers: list[tuple[bytes, bytes]]
-    body: bytes
-
-
-def raw_request(url: str, body: PreparedRequest, headers: dict[str, str]) -> RawRequest:
-    """Encoded by httpx exactly as the client would send it (multipart or JSON)."""
-    encoding: dict[str, Any] = (
-        {"json": body.json} if body.json is not None else {"data": body.data, "files": body.files}
-    )
-    request = httpx.Request("POST", url.rstrip("/") + "/grasp", headers=headers, **encoding)
-    content = request.read()
-    return RawRequest(request.url.host, request.url.port or 80, list(request.headers.raw), content)
-
-
-async def raw_post(request: RawRequest) -> Sample:
-    """The request on a fresh connection, timed from connecting to the end of the answer."""
-    start = time.perf_counter()
-    writer = None
-    try:
-        reader, writer = await asyncio.open_connection(request.host, request.port)
-        connection = h11.Connection(h11.CLIENT)
-        head = h11.Request(method="POST", target="/grasp", headers=request.headers)
-        writer.write(
-            connection.send(head)
-            + connection.send(h11.Data(data=request.body))
-            + connection.send(h11.EndOfMessage())
-        )
-        status, payload = 0, b""
-        while True:
-            event = connection.next_event()
-            if event is h11.NEED_DATA:
-                connection.receive_data(await reader.read(65536))
-            elif isinstance(event, h11.Response):
-                status = event.status_code
-            elif isinstance(event, h11.Data):
-                payload += event.data
-            elif isinstance(event, h11.EndOfMessage | h11.ConnectionClosed):
-                break
-    except (OSError, h11.ProtocolError):
-        return Sample(0, (time.perf_counter() - start) * 1000, None)
-    finally:
-        if writer is not None:
-            writer.close()
-    latency = (time.perf_counter() - start) * 1000
-    timing = json.loads(payload).get("timing_ms") if status == 200 else None
-    return Sample(status, latency, timing)
 
 
 async def closed_loop(
@@ -395,94 +333,6 @@ def spawn_server(
         time.sleep(0.2)
     process.terminate()
     raise RuntimeError(f"server not ready after {timeout_s} s")
-
-
-def fmt(value: float | None) -> str:
-    return "-" if value is None else f"{value:.1f}"
-
-
-def print_level(level: dict[str, Any]) -> None:
-    label = level.get("prompts_per_request", level.get("prompts", ""))
-    print(
-        f"{level['mode']:>12} {label!s:>9} c={level.get('concurrency', level.get('rate'))!s:>4} "
-        f"n={level['requests']:>4} errors={level['errors_by_status']} rps={level['throughput_rps']:.2f} "
-        f"p50={fmt(level['p50_ms'])} p90={fmt(level['p90_ms'])} p95={fmt(level['p95_ms'])} "
-        f"p99={fmt(level['p99_ms'])} server={ {k: round(v, 1) for k, v in level['server_median_ms'].items()} }",
-        flush=True,
-    )
-
-
-def print_summary(report: dict[str, Any]) -> None:
-    """The figures the targets ask for, side by side: client latency, model, text, ratio."""
-    direct = report["direct_model"]
-    print("summary:")
-    for level in report["levels"]:
-        if level["mode"] == "closed":
-            print(
-                f"  client ({level['prompts']} prompt, c={level['concurrency']}): "
-                f"p50 {fmt(level['p50_ms'])} ms, p99 {fmt(level['p99_ms'])} ms, "
-                f"errors {level['errors_by_status'] or 'none'}"
-            )
-    print(
-        f"  raw model (image encoder + grasp decoder, {direct['intra_op_threads']:.0f} threads): "
-        f"{direct['model_ms']:.2f} ms"
-    )
-    print(
-        f"  text stage: cached {direct['text_cached_ms']:.4f} ms (≤ 0.1), "
-        f"new prompt {direct['text_uncached_ms']:.2f} ms (≤ 3)"
-    )
-    ratio = report.get("ratios", {}).get("client_p50_over_model")
-    shown = "-" if ratio is None else f"{ratio:.2f}"
-    print(f"  client p50 (cached, c=1) / model time = {shown} (≤ 1.5)")
-
-
-def write_markdown(report: dict[str, Any], path: Path) -> None:
-    header = (
-        "| mode | prompts | load | requests | errors | req/s | p50 | p90 | p95 | p99 | "
-        + " | ".join(f"server {stage}" for stage in STAGES)
-        + " |"
-    )
-    lines = [f"# Load results ({report['url']})", "", header, "|" + "---|" * (10 + len(STAGES))]
-    for level in report["levels"]:
-        stages = " | ".join(fmt(level["server_median_ms"].get(stage)) for stage in STAGES)
-        load = level.get("concurrency", level.get("rate"))
-        lines.append(
-            f"| {level['mode']} | {level.get('prompts_per_request', level.get('prompts', ''))} | {load} | "
-            f"{level['requests']} | {level['errors_by_status'] or '-'} | {level['throughput_rps']:.2f} | "
-            f"{fmt(level['p50_ms'])} | {fmt(level['p90_ms'])} | {fmt(level['p95_ms'])} | {fmt(level['p99_ms'])} | {stages} |"
-        )
-    lines += [
-        "",
-        "Latencies in ms (client side, accepted requests); server stages are medians of timing_ms.",
-    ]
-    for key in ("direct_model", "multi_prompt_cost", "overload_summary", "ratios"):
-        if key in report:
-            lines += ["", f"**{key}**: `{json.dumps(report[key])}`"]
-    path.write_text("\n".join(lines) + "\n")
-
-
-def write_plot(levels: list[dict[str, Any]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    figure, axis = plt.subplots(figsize=(7, 4.5))
-    for kind in ("cached", "uncached"):
-        rows = [level for level in levels if level["mode"] == "closed" and level["prompts"] == kind]
-        if rows:
-            load = [row["concurrency"] for row in rows]
-            axis.plot(load, [row["p50_ms"] for row in rows], "o-", label=f"p50 ({kind})")
-            axis.plot(load, [row["p99_ms"] for row in rows], "s--", label=f"p99 ({kind})")
-    axis.set_xscale("log", base=2)
-    axis.set_xlabel("concurrent requests")
-    axis.set_ylabel("client latency (ms)")
-    axis.set_title("POST /grasp latency against load")
-    axis.grid(True, alpha=0.3)
-    axis.legend()
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
 
 
 async def run(args: argparse.Namespace, url: str) -> dict[str, Any]:

@@ -1,0 +1,86 @@
+"""bench.load end to end: it spawns a real server on loopback (the tiny model), drives it, and
+writes the report the targets are read from. Figures are not judged here (benchmarks prove
+performance); the test proves the script runs and reports what it claims to.
+
+    python -m pytest -q tests/test_bench_load.py
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from conftest import REPO_ROOT
+
+
+def run_load(*arguments: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "bench.load", "--spawn", *arguments],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_sweep_multi_prompt_and_direct_model_figures(tiny_model_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "load"
+    done = run_load(
+        "--env",
+        f"MASKGRASP_MODEL_DIR={tiny_model_dir}",
+        "--concurrency",
+        "1,2",
+        "--requests",
+        "8",
+        "--warmup",
+        "2",
+        "--prompts",
+        "both",
+        "--multi-prompt",
+        "1,2",
+        "--direct-model",
+        str(tiny_model_dir),
+        "--out",
+        str(out),
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    report = json.loads((out / "load.json").read_text())
+    closed = [level for level in report["levels"] if level["mode"] == "closed"]
+    assert {(level["prompts"], level["concurrency"]) for level in closed} == {
+        ("cached", 1),
+        ("cached", 2),
+        ("uncached", 1),
+        ("uncached", 2),
+    }
+    for level in closed:
+        assert level["requests"] == 8 and not level["errors_by_status"]
+        assert 0 < level["p50_ms"] <= level["p99_ms"]
+        assert level["server_median_ms"]["model"] > 0
+    assert report["direct_model"]["model_ms"] > 0
+    assert report["multi_prompt_cost"]
+    assert report["ratios"]["client_p50_over_model"] > 1.0  # HTTP can only add time
+    assert (out / "load.md").is_file() and (out / "load.png").is_file()
+    assert "client p50 (cached, c=1) / model time" in done.stdout
+
+
+def test_overload_answers_only_200_or_503(tiny_model_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "overload"
+    done = run_load(
+        "--env",
+        f"MASKGRASP_MODEL_DIR={tiny_model_dir}",
+        "--env",
+        "MASKGRASP_MAX_QUEUED_REQUESTS=2",
+        "--overload",
+        "--concurrency",
+        "24",
+        "--requests",
+        "6",
+        "--out",
+        str(out),
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads((out / "load.json").read_text())["overload_summary"]
+    assert summary["only_200_or_503"]
+    assert summary["errors_by_status"].get("503", 0) > 0, "a queue of 2 must shed a burst of 24"
