@@ -194,7 +194,7 @@ def score(
 ) -> dict[str, Any]:
     """Per-split summaries (maskgrasp.evaluate), H with its interval, absent-target figures."""
     from maskgrasp.evaluate import collect_records, harmonic_interval, summarise
-    from maskgrasp.metrics import bootstrap_interval, harmonic_mean
+    from maskgrasp.metrics import auroc, bootstrap_interval, harmonic_mean
 
     threshold = float(calibration.get("presence_threshold", 0.5))
     temperature = float(calibration.get("presence_temperature", 1.0))
@@ -223,6 +223,8 @@ def score(
         "n_present": int(present.sum()),
         "success_at_threshold": float(gated.mean()) if len(gated) else None,
         "success_at_threshold_ci95": list(bootstrap_interval(gated)) if len(gated) else None,
+        # Threshold-free: how well presence alone tells present from absent targets.
+        "presence_auroc": auroc(np.array([r.presence for r in pooled]), present.astype(float)),
     }
     return report
 
@@ -324,7 +326,9 @@ def run(
         rows.append({"name": name, "label": label, "group": "sanity", "accuracy": accuracy})
 
     results = {
-        "generated_by": "python -m bench.compare" + (" --quick" if quick else ""),
+        "generated_by": "python -m bench.compare"
+        + (" --quick" if quick else "")
+        + (f" --limit {limit}" if limit and not quick else ""),
         "quick": quick,
         "manifest": str(manifest),
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),

@@ -212,12 +212,27 @@ def render(results: dict[str, Any]) -> str:
                 _rate(absent["false_grasp_rate"], absent["false_grasp_rate_ci95"]),
                 f"{absent['n_present']}",
                 _rate(absent["success_at_threshold"], absent["success_at_threshold_ci95"]),
+                _rate(absent.get("presence_auroc")),
             ]
         )
     out += _table(
-        ["Model", "Threshold", "Absent n", "False-grasp rate", "Present n", "Success at threshold"],
+        [
+            "Model",
+            "Threshold",
+            "Absent n",
+            "False-grasp rate",
+            "Present n",
+            "Success at threshold",
+            "Presence AUROC",
+        ],
         absent_lines,
     )
+    out += [
+        "Presence AUROC is threshold-free (0.5 = chance). Thresholds: the exported card's "
+        "calibration (chosen for a validation false-grasp rate ≤ 0.10, maskgrasp.calibration), "
+        "else 0.5 on the raw logit.",
+        "",
+    ]
 
     out += ["## Speed ratios", ""]
     maskgrasp, grconvnet = _by_name(results, "maskgrasp"), _by_name(results, "grconvnet_text")

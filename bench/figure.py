@@ -6,7 +6,8 @@
 Rows are present prompts drawn (seeded) from the Seen and Unseen test sets of the manifest;
 the first column shows the target's ground-truth grasps, then one column per model with its
 top-1 grasp: green when it succeeds (angle ≤ 30°, IoU > 0.25), red when not. Jaws are drawn
-thick, the opening thin. A model whose presence logit says "absent" is marked so.
+thick, the opening thin. A model whose presence logit says "absent" is marked so. Entries the
+manifest marks `not_trained` have no column.
 """
 
 from __future__ import annotations
@@ -61,6 +62,7 @@ def render(manifest: Path, out: Path, scenes: int, seed: int) -> Path:
     predictors = [
         (entry.label, CheckpointPredictor(resolve(data["base"], entry.checkpoint)))
         for entry in entries
+        if not entry.not_trained  # no checkpoint to draw
     ]
     columns = 1 + len(predictors)
     figure, axes = plt.subplots(
