@@ -20,10 +20,8 @@ import math
 import os
 import random
 import shutil
-import sys
 import time
 import tomllib
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -31,10 +29,9 @@ import numpy as np
 import torch
 import torch.distributed as dist
 from torch import nn
-from torch.utils.data import DataLoader, Sampler
 from tqdm import tqdm
 
-from maskgrasp.data.dataset import SyntheticSceneDataset, collate_samples
+from maskgrasp.data.stream import make_loader, to_device
 from maskgrasp.losses import LOSS_DEFAULTS, maskgrasp_losses, segmentation_loss
 from maskgrasp.model.registry import build_model, config_dict
 from maskgrasp.text import TextEncoder
@@ -84,107 +81,6 @@ def load_recipe(path: str | Path | None, overrides: list[str] | None = None) -> 
             node = node.setdefault(section, {})
         node[leaf] = _parse_value(text.strip())
     return recipe
-
-
-# ------------------------------------------------------------------ data order
-class StepSampler(Sampler[int]):
-    """An endless, resumable order: epoch e is a seeded permutation; rank r takes its share."""
-
-    def __init__(
-        self,
-        size: int,
-        batch_size: int,
-        seed: int,
-        rank: int,
-        world: int,
-        step: int,
-        dataset: Any = None,
-    ):
-        self.size, self.batch_size, self.seed, self.dataset = size, batch_size, seed, dataset
-        self.rank, self.world, self.start_step = rank, world, step
-
-    def __iter__(self) -> Iterator[int]:
-        position = (self.start_step * self.world + self.rank) * self.batch_size
-        while True:
-            for offset in range(self.batch_size):
-                index = position + offset
-                epoch, within = divmod(index, self.size)
-                generator = torch.Generator().manual_seed(self.seed * 100_003 + epoch)
-                # One permutation per epoch, recomputed lazily: cheap for the sizes used here.
-                if getattr(self, "_epoch", None) != epoch:
-                    self._epoch, self._order = epoch, torch.randperm(self.size, generator=generator)
-                    # Another prompt of each scene next epoch (effective with workers = 0,
-                    # i.e. small scene sets; large runs never finish an epoch).
-                    if self.dataset is not None and hasattr(self.dataset, "set_epoch"):
-                        self.dataset.set_epoch(epoch)
-                yield int(self._order[within])
-            position += self.world * self.batch_size
-
-    def __len__(self) -> int:
-        return sys.maxsize
-
-
-class CachedItems(torch.utils.data.Dataset):
-    """Keeps each rendered (epoch, scene) item: for small scene sets without augmentation."""
-
-    def __init__(self, dataset: SyntheticSceneDataset):
-        self.dataset = dataset
-        self.epoch = 0
-        self.items: dict[tuple[int, int], dict[str, Any]] = {}
-
-    def __len__(self) -> int:
-        return len(self.dataset)
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = epoch
-        self.dataset.set_epoch(epoch)
-
-    def __getitem__(self, position: int) -> dict[str, Any]:
-        key = (self.epoch, position)
-        if key not in self.items:
-            self.items[key] = self.dataset[position]
-        return self.items[key]
-
-
-def make_loader(
-    recipe: dict[str, Any],
-    input_size: int,
-    batch_size: int,
-    step: int,
-    seed_offset: int,
-    rank: int,
-    world: int,
-) -> Iterator[dict[str, Any]]:
-    data = recipe["data"]
-    dataset = SyntheticSceneDataset(
-        seed=int(data["seed"]),
-        num_scenes=int(data["num_scenes"]),
-        split=str(data["split"]),
-        input_size=input_size,
-        augment=bool(data["augment"]),
-    )
-    if data.get("cache_items", False):
-        if bool(data["augment"]) or int(data["workers"]) > 0:
-            raise ValueError("data.cache_items needs augment = false and workers = 0")
-        dataset = CachedItems(dataset)  # type: ignore[assignment]
-    sampler = StepSampler(
-        len(dataset), batch_size, int(data["seed"]) + seed_offset, rank, world, step, dataset
-    )
-    workers = int(data["workers"])
-    loader = DataLoader(
-        dataset,
-        batch_size=batch_size,
-        sampler=sampler,
-        num_workers=workers,
-        collate_fn=collate_samples,
-        persistent_workers=workers > 0,
-        prefetch_factor=4 if workers > 0 else None,
-    )
-    return iter(loader)
-
-
-def to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
-    return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
 
 
 # ------------------------------------------------------------------ state
