@@ -11,8 +11,8 @@ time, and on MiniLM that drift (token embeddings off by up to ~0.5) changed the 
 
 The graph rebuilds each weight as Reshape(Cast(int8) * scale), which onnxruntime's constant
 folding turns back into an fp32 initializer when the session is created, so inference runs
-at fp32 speed on weights ~4x smaller on disk (MiniLM: 91 → ~25 MB); measured drift on
-MiniLM: max 0.05 per token-embedding value, top-1 grasp unchanged on 99.6% of test prompts.
+at fp32 speed on weights ~3.5x smaller on disk (MiniLM: 91 → 26 MB); measured drift on
+MiniLM: max 0.056 per token-embedding value.
 
     python -m export.weight_int8 IN.onnx OUT.onnx
 """
@@ -27,7 +27,9 @@ import onnx
 from numpy.typing import NDArray
 from onnx import TensorProto, helper, numpy_helper
 
-BLOCK = 32
+# 16 rows per scale: with 32 the shipped model's top-1 grasp moved on 1.3% of test prompts,
+# with 16 on 0.5% (bench.quantization's criterion, 635 prompts), for 1.3 MB more.
+BLOCK = 16
 # Small tensors (biases, LayerNorm, position tables of a tiny config) are left in fp32.
 MIN_ELEMENTS = 4096
 
