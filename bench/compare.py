@@ -1,7 +1,7 @@
 """The comparison benchmark: every model's accuracy, size, FLOPs and latency on this machine.
 
-    python -m bench.compare [--manifest configs/compare.toml] [--quick]
-        [--results-dir results] [--markdown docs/results.md]
+    python -m bench.compare [--manifest configs/compare.toml] [--quick] [--limit N]
+        [--results-dir results] [--markdown docs/results.md] [--readme README.md]
 
 The manifest lists the test folders (Seen, Unseen) and the models: name, label, group (main,
 ablation or baseline), checkpoint, optional exported folder, and the paper row it stands in for.
@@ -364,8 +364,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--limit", type=int, help="at most N prompts per split")
     parser.add_argument("--results-dir", type=Path, default=Path("results"))
     parser.add_argument("--markdown", type=Path, default=Path("docs/results.md"))
+    parser.add_argument(
+        "--readme", type=Path, help="also rewrite this file's Table 1 block (README.md)"
+    )
     args = parser.parse_args(argv)
     results = run(args.manifest, args.quick, args.results_dir, args.markdown, args.limit)
+    if args.readme and not compare_report.update_readme(args.readme, results):
+        print(f"{args.readme} has no {compare_report.README_BEGIN} block", file=sys.stderr)
+        return 1
     print(
         json.dumps(
             {

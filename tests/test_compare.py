@@ -88,6 +88,10 @@ shuffle_prompts = true
 
 def test_quick_comparison_writes_results_and_markdown(workspace: Path) -> None:
     results_dir, markdown = workspace / "results", workspace / "results.md"
+    readme = workspace / "README.md"
+    readme.write_text(
+        "# intro\n<!-- bench.compare: table 1 -->\nstale table\n<!-- /bench.compare -->\nafter\n"
+    )
     completed = subprocess.run(
         [
             sys.executable,
@@ -97,7 +101,8 @@ def test_quick_comparison_writes_results_and_markdown(workspace: Path) -> None:
             "--manifest",
             str(workspace / "compare.toml"),
         ]
-        + ["--results-dir", str(results_dir), "--markdown", str(markdown)],
+        + ["--results-dir", str(results_dir), "--markdown", str(markdown)]
+        + ["--readme", str(readme)],
         cwd=REPO_ROOT,
         capture_output=True,
         text=True,
@@ -139,6 +144,13 @@ def test_quick_comparison_writes_results_and_markdown(workspace: Path) -> None:
     # The oracle knows where the object is and whether it is there.
     oracle = by_name["random_on_target"]["accuracy"]["absent"]
     assert oracle["false_grasp_rate"] == 0.0
+
+    rewritten = readme.read_text()
+    assert "stale table" not in rewritten
+    assert rewritten.startswith("# intro\n") and rewritten.endswith(
+        "<!-- /bench.compare -->\nafter\n"
+    )
+    assert "| Model | Seen | Unseen | H |" in rewritten and "GG-CNN" in rewritten
 
     text = markdown.read_text()
     assert "QUICK RUN" in text
