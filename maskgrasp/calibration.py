@@ -10,9 +10,9 @@ for the robot's sake: the lowest one whose false-grasp rate on the validation sp
 prompts is at most `--max-false-grasp-rate` (default 0.10), so a prompt naming something not
 on the table yields "not found" at least nine times in ten; the cost is the share of present
 targets also called absent, which the report gives (`presence_operating_point`) with the
-presence AUROC and the best-accuracy threshold for comparison. Expected calibration error (15 equal-width bins) and a reliability
-plot are reported before and after scaling, on TEST_DIR when given (else on VAL_DIR, which
-the report says). The JSON keys `score_temperature`, `presence_temperature` and
+presence AUROC and the best-accuracy threshold for comparison. Expected calibration error
+(15 equal-width bins) and a reliability plot are reported before and after scaling, on
+TEST_DIR when given (else on VAL_DIR, which the report says). The JSON keys `score_temperature`, `presence_temperature` and
 `presence_threshold` are what export puts into the model card.
 """
 
