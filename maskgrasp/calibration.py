@@ -12,8 +12,9 @@ on the table yields "not found" at least nine times in ten; the cost is the shar
 targets also called absent, which the report gives (`presence_operating_point`) with the
 presence AUROC and the best-accuracy threshold for comparison. Expected calibration error
 (15 equal-width bins) and a reliability plot are reported before and after scaling, on
-TEST_DIR when given (else on VAL_DIR, which the report says). The JSON keys `score_temperature`, `presence_temperature` and
-`presence_threshold` are what export puts into the model card.
+TEST_DIR when given (else on VAL_DIR, which the report says). The JSON keys
+`score_temperature`, `presence_temperature` and `presence_threshold` are what export puts
+into the model card.
 """
 
 from __future__ import annotations
