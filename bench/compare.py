@@ -194,7 +194,7 @@ def score(
 ) -> dict[str, Any]:
     """Per-split summaries (maskgrasp.evaluate), H with its interval, absent-target figures."""
     from maskgrasp.evaluate import collect_records, harmonic_interval, summarise
-    from maskgrasp.metrics import auroc, bootstrap_interval, harmonic_mean
+    from maskgrasp.metrics import harmonic_mean
 
     threshold = float(calibration.get("presence_threshold", 0.5))
     temperature = float(calibration.get("presence_temperature", 1.0))
@@ -208,23 +208,17 @@ def score(
     if seen is not None and unseen is not None:
         report["H"] = harmonic_mean(seen, unseen)
         report["H_ci95"] = harmonic_interval(records["seen"], records["unseen"])
-    pooled = [row for rows in records.values() for row in rows]
-    said = 1 / (1 + np.exp(-np.array([r.presence for r in pooled]) / temperature)) >= threshold
-    present = np.array([r.present for r in pooled])
-    gated = np.array([r.success for r in pooled])[present] & said[present]
-    false_grasp = said[~present].astype(float)
+    pooled = summarise([row for rows in records.values() for row in rows], threshold, temperature)
     report["absent"] = {
         "presence_threshold": threshold,
-        "n_absent": int((~present).sum()),
-        "false_grasp_rate": float(false_grasp.mean()) if len(false_grasp) else None,
-        "false_grasp_rate_ci95": list(bootstrap_interval(false_grasp))
-        if len(false_grasp)
-        else None,
-        "n_present": int(present.sum()),
-        "success_at_threshold": float(gated.mean()) if len(gated) else None,
-        "success_at_threshold_ci95": list(bootstrap_interval(gated)) if len(gated) else None,
+        "n_absent": pooled["n_absent"],
+        "false_grasp_rate": pooled["absent_false_grasp_rate"],
+        "false_grasp_rate_ci95": pooled["absent_false_grasp_rate_ci95"],
+        "n_present": pooled["n"],
+        "success_at_threshold": pooled["success_at_presence_threshold"],
+        "success_at_threshold_ci95": pooled["success_at_presence_threshold_ci95"],
         # Threshold-free: how well presence alone tells present from absent targets.
-        "presence_auroc": auroc(np.array([r.presence for r in pooled]), present.astype(float)),
+        "presence_auroc": pooled["presence_auroc"],
     }
     return report
 

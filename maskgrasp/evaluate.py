@@ -204,6 +204,7 @@ def summarise(
         "absent_false_grasp_rate": rate(false_grasp),
         "absent_false_grasp_rate_ci95": interval(false_grasp),
         "success_at_presence_threshold": rate(gated),
+        "success_at_presence_threshold_ci95": interval(gated),
         # How well presence alone separates present from absent targets (0.5 = chance).
         "presence_auroc": auroc(
             np.array([r.presence for r in records]), present_flags.astype(float)
