@@ -162,10 +162,3 @@ def export_text_encoder(
     )
     _save(program, path)
     return names
-
-
-def quantize_text_encoder_int8(fp32_path: Path, int8_path: Path) -> None:
-    """Weight-only int8 text encoder (export.weight_int8): ~4x smaller, fp32 arithmetic."""
-    from export.weight_int8 import quantize_file
-
-    quantize_file(fp32_path, int8_path)

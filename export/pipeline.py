@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from export import card as card_module
-from export import graphs, parity
+from export import graphs, parity, weight_int8
 from export.graphs import GraspModel, TextTransformer
 from maskgrasp.data import IMAGENET_MEAN, IMAGENET_STD
 from maskgrasp.preprocess import RESAMPLING
@@ -191,7 +191,7 @@ def export_model_folder(
         )
         text_file = "text_encoder.onnx"
         if options.quantize_text == "int8":
-            graphs.quantize_text_encoder_int8(
+            weight_int8.quantize_file(
                 staging / "text_encoder.onnx", staging / "text_encoder.int8.onnx"
             )
             text_report["int8"] = parity.compare_text_encoders(
