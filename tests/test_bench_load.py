@@ -15,9 +15,11 @@ from pathlib import Path
 from conftest import REPO_ROOT
 
 
-def run_load(*arguments: str) -> subprocess.CompletedProcess[str]:
+def run_load(model_dir: Path, *arguments: str) -> subprocess.CompletedProcess[str]:
+    """bench.load against a server it spawns on `model_dir`."""
     return subprocess.run(
-        [sys.executable, "-m", "bench.load", "--spawn", *arguments],
+        [sys.executable, "-m", "bench.load", "--spawn", "--env", f"MASKGRASP_MODEL_DIR={model_dir}"]
+        + list(arguments),
         cwd=REPO_ROOT,
         capture_output=True,
         text=True,
@@ -28,8 +30,7 @@ def run_load(*arguments: str) -> subprocess.CompletedProcess[str]:
 def test_sweep_multi_prompt_and_direct_model_figures(tiny_model_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "load"
     done = run_load(
-        "--env",
-        f"MASKGRASP_MODEL_DIR={tiny_model_dir}",
+        tiny_model_dir,
         "--concurrency",
         "1,2",
         "--requests",
@@ -68,8 +69,7 @@ def test_sweep_multi_prompt_and_direct_model_figures(tiny_model_dir: Path, tmp_p
 def test_overload_answers_only_200_or_503(tiny_model_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "overload"
     done = run_load(
-        "--env",
-        f"MASKGRASP_MODEL_DIR={tiny_model_dir}",
+        tiny_model_dir,
         "--env",
         "MASKGRASP_MAX_QUEUED_REQUESTS=2",
         "--overload",
