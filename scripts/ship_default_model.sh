@@ -2,11 +2,11 @@
 # Turn the trained MaskGrasp run into the shipped models/default: calibrate on the held-out
 # validation split, evaluate on benchmark v1 (Seen / Unseen / H, absent targets), export to ONNX
 # with the int8 text encoder, and check the quantised artifact against the fp32 checkpoint.
-#   scripts/ship_default_model.sh [RUN_DIR]     (default runs/maskgrasp)
+#   scripts/ship_default_model.sh [RUN_DIR]     (default runs/maskgrasp_long, the shipped run)
 # Needs the benchmark-v1 folders of docs/data.md under data/bench_v1/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-run="${1:-runs/maskgrasp}"
+run="${1:-runs/maskgrasp_long}"
 mkdir -p results docs/figures data/bench_v1/test
 ln -sfn ../test_seen data/bench_v1/test/seen
 ln -sfn ../test_unseen data/bench_v1/test/unseen
