@@ -4,7 +4,8 @@ The lifespan starts loading the model in a thread (the server answers /healthz a
 /readyz with 503 until the model is verified, loaded and warmed up) and, at shutdown, waits for
 the inferences in flight. Routers: grasp, visualize, health, model, metrics and the demo page. Middleware, outermost
 first: CORS (when configured), ServiceMiddleware (request id, metrics, API key, body limit, the
-JSON 500 for anything unexpected) and AdmissionMiddleware (503 before the body is read).
+JSON 500 for anything unexpected) and AdmissionMiddleware (503 before the body is read); outside
+them all, ReplicaHeaderMiddleware (X-Maskgrasp-Replica on every answer).
 ``create_app_from_env`` is uvicorn's factory for
 ``python -m service`` (several workers need an import string).
 """
@@ -23,7 +24,7 @@ from service.admission import AdmissionMiddleware
 from service.engine import Engine
 from service.errors import install_error_handlers
 from service.metrics import ServiceMetrics
-from service.middleware import ServiceMiddleware
+from service.middleware import ReplicaHeaderMiddleware, ServiceMiddleware
 from service.request_schema import grasp_request_body
 from service.routers import grasp, health, metrics, model, page, visualize
 from service.settings import Settings
@@ -79,8 +80,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_origins=settings.cors_origins,
             allow_methods=["GET", "POST"],
             allow_headers=["Authorization", "X-API-Key", "Content-Type"],
-            expose_headers=["X-Request-ID", "Retry-After"],
+            expose_headers=["X-Request-ID", "Retry-After", "X-Maskgrasp-Replica"],
         )
+    app.add_middleware(ReplicaHeaderMiddleware, replica_id=settings.resolved_replica_id())
     _document_request_bodies(app, settings)
     return app
 

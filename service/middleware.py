@@ -12,6 +12,9 @@
   re-raise, and uvicorn closes the keep-alive connection of a request that raised.
 - The body limit is enforced while the body streams in: a Content-Length over the limit is
   refused before reading, and a chunked body is cut off as soon as it passes the limit.
+- `ReplicaHeaderMiddleware` (outermost) puts ``X-Maskgrasp-Replica`` on every answer, errors
+  and CORS preflights included: which process answered (a uvicorn worker, a Ray Serve replica,
+  a pod), so a client or a load test can see how requests spread.
 """
 
 from __future__ import annotations
@@ -146,3 +149,27 @@ class ServiceMiddleware:
             return message
 
         await self.app(scope, limited_receive, send)
+
+
+REPLICA_HEADER = b"x-maskgrasp-replica"
+
+
+class ReplicaHeaderMiddleware:
+    """Adds ``X-Maskgrasp-Replica: <replica id>`` (Settings.resolved_replica_id) to every answer."""
+
+    def __init__(self, app: ASGIApp, replica_id: str) -> None:
+        self.app = app
+        self.header = (REPLICA_HEADER, replica_id.encode("latin-1"))
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+
+        async def send_with_replica(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                headers = [*message.get("headers", []), self.header]
+                message = {**message, "headers": headers}
+            await send(message)
+
+        await self.app(scope, receive, send_with_replica)

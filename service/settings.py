@@ -8,6 +8,8 @@ the command-line overrides. Read by service.app.create_app.
 
 from __future__ import annotations
 
+import os
+import socket
 from pathlib import Path
 
 from pydantic import Field, SecretStr
@@ -49,6 +51,12 @@ class Settings(BaseSettings):
     cors_origins: list[str] = Field(default_factory=list)
     access_log: bool = False
     graceful_shutdown_s: float = Field(default=30.0, ge=0.0)
+    replica_id: str = Field(
+        default="",
+        max_length=128,
+        pattern=r"^[A-Za-z0-9._:@#-]*$",
+        description="X-Maskgrasp-Replica on every answer; default hostname-pid (a pod name in k8s)",
+    )
 
     # Request limits
     max_body_bytes: int = Field(default=20 * 1024 * 1024, ge=1024, description="whole request body")
@@ -74,3 +82,6 @@ class Settings(BaseSettings):
 
     def resolved_intra_op_threads(self) -> int:
         return self.intra_op_threads or default_intra_op_threads(self.workers)
+
+    def resolved_replica_id(self) -> str:
+        return self.replica_id or f"{socket.gethostname()}-{os.getpid()}"
