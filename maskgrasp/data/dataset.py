@@ -38,6 +38,7 @@ from maskgrasp.data.layout import (
 from maskgrasp.data.prompts import mirror_prompt
 from maskgrasp.data.scene import Scene, generate_scene
 from maskgrasp.geometry import Letterbox, wrap_angle
+from maskgrasp.imageio import ImageDecodeError, read_image
 from maskgrasp.preprocess import letterbox_matrix, normalise, pixel_centre_warp, warp_image
 
 __all__ = [
@@ -292,10 +293,11 @@ class GraspAnythingDataset(Dataset):
         record = self.samples[position]
         root = self.index.root
         image_path = root / "image" / f"{record.scene}.jpg"
-        bgr = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise DataError(f"{image_path}: missing or undecodable image")
-        image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        # The one decoder of training, evaluation and serving (maskgrasp.imageio).
+        try:
+            image = read_image(image_path)
+        except ImageDecodeError:
+            raise DataError(f"{image_path}: missing or undecodable image") from None
         shape = image.shape[:2]
         names = self.index.object_names[record.scene]
         masks, grasps = [], []
