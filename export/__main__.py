@@ -6,6 +6,8 @@
 The checkpoint is ``{"model_name", "config", "state_dict", "step", "text_encoder", ...}``;
 ``maskgrasp.model.registry.build_model`` rebuilds any model from it (baselines too).
 ``--random-init MODEL_NAME`` exports an untrained model of that name instead (interim builds).
+The folder also gets ``checkpoint.pt`` (the weights, fp32, no optimiser; listed in the card),
+which ``train.init_from`` and ``export.readback.load_weights`` read.
 """
 
 from __future__ import annotations
@@ -54,6 +56,19 @@ def build_from_checkpoint(path: Path) -> tuple[Any, dict[str, Any]]:
     return model.eval(), checkpoint
 
 
+def weights_checkpoint(model: Any, checkpoint: dict[str, Any]) -> dict[str, Any]:
+    """checkpoint.pt of the folder: the training checkpoint, fp32, without optimiser or RNG."""
+    from maskgrasp.model.registry import config_dict
+
+    kept = {k: v for k, v in checkpoint.items() if k not in ("optimizer", "rng")}
+    kept["config"] = config_dict(model)
+    kept["state_dict"] = {
+        key: value.detach().cpu().float() if value.is_floating_point() else value.cpu()
+        for key, value in model.state_dict().items()
+    }
+    return kept
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m export", description=__doc__.split("\n")[0])
     source = parser.add_mutually_exclusive_group(required=True)
@@ -83,6 +98,7 @@ def main(argv: list[str] | None = None) -> int:
             "step": checkpoint.get("step"),
             **{key: checkpoint[key] for key in ("recipe", "data", "seed") if key in checkpoint},
         }
+        weights = weights_checkpoint(model, checkpoint)
     else:
         from maskgrasp.model.registry import build_model
 
@@ -90,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         model = build_model(architecture, {}).eval()
         text_reference = None
         provenance = {"checkpoint": None, "step": 0, "note": "random initialisation"}
+        weights = weights_checkpoint(model, {"model_name": architecture, "step": 0})
     text_encoder_dir = args.text_encoder or resolve_text_encoder(text_reference)
     options = ExportOptions(
         name=args.name or args.out.resolve().name,
@@ -101,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         metrics=_read_json(args.metrics),
         calibration=_read_json(args.calibration),
         provenance=provenance,
+        checkpoint=weights,
     )
     try:
         card = export_model_folder(model, text_encoder_dir, args.out, options)

@@ -34,6 +34,17 @@ DEFAULT_CALIBRATION = {
 DATA_NOTE = "Trained on procedurally generated scenes only; not validated on real images."
 
 
+def training_data_note(provenance: dict[str, Any]) -> str:
+    """DATA_NOTE, or what a fine-tune's recipe (data.path, train.init_from) trained on."""
+    recipe = provenance.get("recipe") or {}
+    folder = (recipe.get("data") or {}).get("path")
+    if not folder:
+        return DATA_NOTE
+    start = (recipe.get("train") or {}).get("init_from")
+    origin = f"Fine-tuned from {start}" if start else "Trained"
+    return f"{origin} on the imported folder {folder} (docs/own-data.md)."
+
+
 def sha256_of(path: Path) -> str:
     digest = hashlib.sha256()
     with path.open("rb") as handle:
@@ -176,6 +187,6 @@ def build_card(
             "onnxruntime": onnxruntime.__version__,
             "python": platform.python_version(),
         },
-        "training": {**options.provenance, "data": DATA_NOTE},
+        "training": {**options.provenance, "data": training_data_note(options.provenance)},
         "files": file_table(folder),
     }

@@ -55,6 +55,9 @@ class ExportOptions:
     calibration: dict[str, Any] | None = None
     provenance: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
+    # Written as checkpoint.pt beside the graphs (listed in the card), so a fine-tune can
+    # start from the exported weights: export.readback.load_weights.
+    checkpoint: dict[str, Any] | None = None
 
 
 def load_text_transformer(text_encoder_dir: Path) -> tuple[TextTransformer, bool, int]:
@@ -208,6 +211,8 @@ def export_model_folder(
         elif options.quantize_text is not None:
             raise ValueError(f"unknown --quantize-text {options.quantize_text!r} (only 'int8')")
 
+        if options.checkpoint is not None:
+            torch.save(options.checkpoint, staging / "checkpoint.pt")
         card = card_module.build_card(
             model=model,
             transformer=transformer,
