@@ -34,7 +34,10 @@ from maskgrasp.data.render import background, composite_objects, rasterize
 from maskgrasp.data.shapes import PlacedObject, place
 from maskgrasp.geometry import corners
 
-GENERATOR_VERSION = "maskgrasp-synth-1.1.0"
+GENERATOR_V1 = "maskgrasp-synth-1.1.0"  # benchmark v1: frozen (tests/test_data_frozen_v1.py)
+GENERATOR_V2 = "maskgrasp-synth-2.0.0"  # maskgrasp.data.scene_v2
+GENERATORS = (GENERATOR_V1, GENERATOR_V2)
+GENERATOR_VERSION = GENERATOR_V1  # what generate_scene renders when no version is given
 IMAGE_SIZE = 416
 SPLIT_CODES = {"seen": 1, "unseen": 2, "all": 3}
 OBJECT_COUNT_WEIGHTS = {1: 0.05, 2: 0.15, 3: 0.25, 4: 0.24, 5: 0.18, 6: 0.13}
@@ -66,6 +69,7 @@ class Prompt:
     object_index: int | None  # None when the named object is absent
     part: str | None = None
     disambiguation: str | None = None  # colour, size or position when it is needed
+    kind: str = ""  # v2 only: how the target is referred to (name, synonym, use, look, ...)
 
 
 @dataclass
@@ -78,9 +82,20 @@ class Scene:
     table: str
 
 
-def scene_id(seed: int, split: str, index: int) -> str:
+def generator_version(version: str | None = None) -> str:
+    """The full version string for "1.1.0", "maskgrasp-synth-1.1.0", ... (None: the default)."""
+    if version is None:
+        return GENERATOR_VERSION
+    for full in GENERATORS:
+        if version in (full, full.removeprefix("maskgrasp-synth-")):
+            return full
+    known = ", ".join(full.removeprefix("maskgrasp-synth-") for full in GENERATORS)
+    raise ValueError(f"unknown generator version {version!r} (known: {known})")
+
+
+def scene_id(seed: int, split: str, index: int, version: str | None = None) -> str:
     """64 hex characters, like Grasp-Anything's ids, derived from what made the scene."""
-    text = f"{GENERATOR_VERSION}/{seed}/{split}/{index}"
+    text = f"{generator_version(version)}/{seed}/{split}/{index}"
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -262,8 +277,18 @@ def _composition_ok(split: str, categories: list[str]) -> bool:
     return 0 < unseen < len(categories)
 
 
-def generate_scene(seed: int, split: str, index: int, size: int = IMAGE_SIZE) -> Scene:
-    """Render scene `index` of the (seed, split) stream; same arguments → identical arrays."""
+def generate_scene(
+    seed: int, split: str, index: int, size: int = IMAGE_SIZE, version: str | None = None
+) -> Scene:
+    """Render scene `index` of the (seed, split) stream; same arguments → identical arrays.
+
+    `version` picks the generator ("1.1.0" = benchmark v1, "2.0.0" = maskgrasp.data.scene_v2);
+    None means GENERATOR_VERSION.
+    """
+    if generator_version(version) == GENERATOR_V2:
+        from maskgrasp.data.scene_v2 import generate_scene_v2  # it builds on this module
+
+        return generate_scene_v2(seed, split, index, size)
     rng = np.random.default_rng([seed, SPLIT_CODES[split], index])
     for _ in range(10):
         names = _choose_categories(rng, split)
@@ -313,7 +338,8 @@ def generate_scene(seed: int, split: str, index: int, size: int = IMAGE_SIZE) ->
         prompts.append(Prompt(text, obj.category, index_in_scene, part, reason))
     prompts += _absent_prompts(rng, split, objects, len(prompts))
     caption = prompt_text.caption(rng, [(o.colour, o.category) for o in objects], table_name)
-    return Scene(scene_id(seed, split, index), image, objects, prompts, caption, table_name)
+    sid = scene_id(seed, split, index, GENERATOR_V1)
+    return Scene(sid, image, objects, prompts, caption, table_name)
 
 
 def _absent_prompts(

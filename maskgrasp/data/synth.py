@@ -1,6 +1,7 @@
 """Write synthetic scenes to disk in the Grasp-Anything(++) layout, plus our additive files.
 
     python -m maskgrasp.data.synth --out DIR --scenes N --seed S --split seen|unseen|all
+        [--generator 1.1.0|2.0.0] [--workers 2]
 
 writes, per scene (ids are sha256 hex, see maskgrasp.data.scene.scene_id):
 
@@ -14,7 +15,9 @@ writes, per scene (ids are sha256 hex, see maskgrasp.data.scene.scene_id):
   ``absent_prompts/<scene>.pkl`` (list of (prompt, category)), and ``benchmark.json`` at the root
   (generator version, seed, split, counts, category lists).
 
-The same (seed, split, scenes) always gives identical files. Work is spread over processes.
+The same (seed, split, scenes, generator) always gives identical files. Work is spread over
+processes. ``--generator`` defaults to 1.1.0, benchmark v1's frozen generator; 2.0.0 is
+maskgrasp.data.scene_v2 (benchmark v2, docs/data.md).
 """
 
 from __future__ import annotations
@@ -31,7 +34,14 @@ import cv2
 import numpy as np
 
 from maskgrasp.data.categories import SEEN_CATEGORIES, UNSEEN_CATEGORIES, categories_for
-from maskgrasp.data.scene import GENERATOR_VERSION, IMAGE_SIZE, Scene, generate_scene
+from maskgrasp.data.scene import (
+    GENERATOR_V1,
+    GENERATORS,
+    IMAGE_SIZE,
+    Scene,
+    generate_scene,
+    generator_version,
+)
 from maskgrasp.geometry import to_grasp_anything, wrap_angle
 
 FOLDERS = (
@@ -122,25 +132,42 @@ def write_scene(root: Path, scene: Scene) -> dict[str, int]:
     return counts
 
 
-def _work(job: tuple[str, int, str, int, int]) -> dict[str, int]:
-    root, seed, split, start, stop = job
+def _work(job: tuple[str, int, str, int, int, str]) -> dict[str, int]:
+    root, seed, split, start, stop, version = job
     totals: dict[str, int] = {}
     for index in range(start, stop):
-        for key, value in write_scene(Path(root), generate_scene(seed, split, index)).items():
+        scene = generate_scene(seed, split, index, version=version)
+        for key, value in write_scene(Path(root), scene).items():
             totals[key] = totals.get(key, 0) + value
     return totals
 
 
+def _category_lists(version: str, split: str) -> tuple[tuple[str, ...], ...]:
+    """(Seen, Unseen, target categories of `split`) of a generator version."""
+    if version == GENERATOR_V1:
+        return SEEN_CATEGORIES, UNSEEN_CATEGORIES, categories_for(split)
+    from maskgrasp.data import vocabulary
+
+    return vocabulary.SEEN, vocabulary.UNSEEN, vocabulary.categories_for(split)
+
+
 def generate_folder(
-    out: Path, scenes: int, seed: int, split: str, workers: int = 2, chunk: int = 25
+    out: Path,
+    scenes: int,
+    seed: int,
+    split: str,
+    workers: int = 2,
+    chunk: int = 25,
+    version: str = GENERATOR_V1,
 ) -> dict:
     """Write `scenes` scenes of (seed, split) under `out` and its benchmark.json; returns it."""
-    categories_for(split)  # validates the split name before anything is written
+    version = generator_version(version)
+    seen, unseen, targets = _category_lists(version, split)  # validates the split name too
     out.mkdir(parents=True, exist_ok=True)
     for folder in FOLDERS:
         (out / folder).mkdir(exist_ok=True)
     jobs = [
-        (str(out), seed, split, start, min(start + chunk, scenes))
+        (str(out), seed, split, start, min(start + chunk, scenes), version)
         for start in range(0, scenes, chunk)
     ]
     totals = {"objects": 0, "parts": 0, "grasps": 0, "prompts": 0, "absent": 0}
@@ -152,19 +179,22 @@ def generate_folder(
     for result in results:
         for key, value in result.items():
             totals[key] += value
+    command = (
+        f"python -m maskgrasp.data.synth --out DIR --scenes {scenes} --seed {seed} --split {split}"
+    )
+    if version != GENERATOR_V1:
+        command += f" --generator {version.removeprefix('maskgrasp-synth-')}"
     info = {
-        "generator_version": GENERATOR_VERSION,
+        "generator_version": version,
         "seed": seed,
         "split": split,
         "scenes": scenes,
         "image_size": IMAGE_SIZE,
         "counts": totals,
-        "seen_categories": list(SEEN_CATEGORIES),
-        "unseen_categories": list(UNSEEN_CATEGORIES),
-        "target_categories": list(categories_for(split)),
-        "command": (
-            f"python -m maskgrasp.data.synth --out DIR --scenes {scenes} --seed {seed} --split {split}"
-        ),
+        "seen_categories": list(seen),
+        "unseen_categories": list(unseen),
+        "target_categories": list(targets),
+        "command": command,
     }
     (out / "benchmark.json").write_text(json.dumps(info, indent=2) + "\n")
     return info
@@ -177,15 +207,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, required=True, help="stream seed")
     parser.add_argument("--split", choices=("seen", "unseen", "all"), required=True)
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    parser.add_argument(
+        "--generator",
+        default="1.1.0",
+        choices=[full.removeprefix("maskgrasp-synth-") for full in GENERATORS],
+        help="generator version (default 1.1.0 = benchmark v1; 2.0.0 = benchmark v2)",
+    )
     args = parser.parse_args(argv)
     if args.scenes <= 0:
         parser.error("--scenes must be positive")
     start = time.perf_counter()
-    info = generate_folder(args.out, args.scenes, args.seed, args.split, args.workers)
+    info = generate_folder(
+        args.out, args.scenes, args.seed, args.split, args.workers, version=args.generator
+    )
     elapsed = time.perf_counter() - start
     counts = info["counts"]
     print(
-        f"wrote {args.scenes} {args.split} scenes to {args.out} in {elapsed:.1f} s "
+        f"wrote {args.scenes} {args.split} scenes ({info['generator_version']}) to {args.out} in {elapsed:.1f} s "
         f"({args.scenes / elapsed:.1f} scenes/s): {counts['objects']} objects, "
         f"{counts['prompts']} prompts ({counts['absent']} absent), {counts['grasps']} grasps"
     )
