@@ -1,0 +1,380 @@
+"""The one inference pipeline on an exported model folder (torch-free: numpy, OpenCV, onnxruntime).
+
+Every caller runs the stages through `GraspPipeline`: the service (service/engine.py batches
+concurrent requests into one `run`), `python -m maskgrasp.evaluate --model` (raw rankings),
+the benches and the runtime CLI. The stages, each written once:
+
+    decode       bytes → upright RGB (maskgrasp.imageio) → the S×S letterbox (maskgrasp.preprocess)
+    text         token embeddings per prompt (a cache, e.g. the service's, or the text encoder)
+    model        image encoder once per frame (batched over frames), grasp decoder once per
+                 frame × prompt row (batched over all rows)
+    postprocess  calibration, back to original pixels, outside-image filter, gripper limits,
+                 rotated NMS, top_k; then the request's pose function, if any
+
+    pipeline = GraspPipeline("models/default")
+    frame = pipeline.frame_from_bytes(jpeg_bytes)
+    [answer], timing = pipeline.run([Query(frame, ["the red mug"], RequestOptions(top_k=5))])
+
+A request's answer does not depend on its batch-mates beyond float rounding (tests check the
+top-1 grasp). Sessions come from maskgrasp.sessions; the card from maskgrasp.card; decoding
+uses maskgrasp.geometry, whose docstring defines the grasp convention.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from tokenizers import Tokenizer
+
+from maskgrasp import geometry, imageio
+from maskgrasp.card import ModelCard, ModelFolderError
+from maskgrasp.preprocess import model_input
+from maskgrasp.sessions import SessionSettings, active_provider, create_session
+
+FloatArray = NDArray[np.float32]
+GripperFilter = Callable[[NDArray[np.float64]], NDArray[np.bool_]]
+PoseFunction = Callable[[NDArray[np.float64]], list[Any]]
+# The stages as answers and metrics name them (timing_ms keys), in order.
+DECODE, TEXT, MODEL, POSTPROCESS = "decode", "text", "model", "postprocess"
+STAGES = (DECODE, TEXT, MODEL, POSTPROCESS)
+
+__all__ = ["GraspPipeline", "ModelFolderError", "Query", "RequestOptions", "STAGES"]
+
+
+def sigmoid(values: NDArray[Any]) -> NDArray[np.float64]:
+    return 1.0 / (1.0 + np.exp(-np.asarray(values, dtype=np.float64)))
+
+
+class EmbeddingCache(Protocol):
+    def key(self, prompt: str) -> str: ...
+    def get(self, key: str) -> FloatArray | None: ...
+    def put(self, key: str, embedding: FloatArray) -> None: ...
+
+
+@dataclass
+class Frame:
+    """One picture ready for the image encoder."""
+
+    model_input: FloatArray  # [3,S,S]
+    letterbox: geometry.Letterbox  # maps model-input pixels back to the original picture
+    width: int
+    height: int
+
+
+@dataclass
+class RequestOptions:
+    top_k: int = 5
+    nms_iou: float = 0.3
+    max_opening_px: float | None = None
+    min_jaw_px: float | None = None
+    gripper_filter: GripperFilter | None = None  # e.g. metric limits from depth (service.pose)
+    poses: PoseFunction | None = None  # kept grasps [N,5] → one pose per grasp
+    raw: bool = False  # also return every proposal before filters and NMS (evaluation)
+
+
+@dataclass
+class Query:
+    frame: Frame
+    prompts: list[str]
+    options: RequestOptions = field(default_factory=RequestOptions)
+    embeddings: list[FloatArray] | None = None  # [k_i,D] per prompt; None: encoded in `run`
+
+
+@dataclass
+class RawRanking:
+    """Every proposal of one prompt as the scorer ranks it (original pixels, logits)."""
+
+    rects: NDArray[np.float64]  # [M,5]
+    score_logits: NDArray[np.float64]  # [M]
+    presence_logit: float
+
+
+@dataclass
+class PromptResult:
+    """One prompt's answer; grasps in original-image pixels, best first."""
+
+    prompt: str
+    found: bool
+    presence: float
+    grasps: NDArray[np.float64]  # [N,5] (x, y, w, h, angle_rad)
+    scores: NDArray[np.float64]  # [N] calibrated probabilities
+    corners: NDArray[np.float64]  # [N,4,2]
+    dropped_by_gripper_limits: int
+    candidates: int  # proposals inside the image, before gripper limits and NMS
+    poses: list[Any] | None = None
+    attention: FloatArray | None = None  # [Hf,Wf] when the decoder outputs one
+    raw: RawRanking | None = None
+
+
+class GraspPipeline:
+    """The three sessions of an exported folder, its tokenizer and card, and the stages."""
+
+    def __init__(
+        self,
+        folder: str | Path,
+        sessions: SessionSettings | None = None,
+        check_hashes: bool = True,
+        presence_threshold: float | None = None,
+    ) -> None:
+        self.folder = Path(folder)
+        self.card = ModelCard.read(self.folder)
+        self.card.verify_files(self.folder, check_hashes)
+        self.sessions = sessions or SessionSettings()
+        self.intra_op_threads = self.sessions.resolved_threads()
+        card = self.card
+        self.input_size = card.input_size
+        self.mean = np.asarray(card.mean, dtype=np.float32)
+        self.std = np.asarray(card.std, dtype=np.float32)
+        self.calibration = card.calibration
+        self.presence_threshold = float(
+            presence_threshold
+            if presence_threshold is not None
+            else card.calibration.presence_threshold
+        )
+        self.feature_names = list(card.feature_names)
+        self.decoder_output_names = list(card.decoder_outputs)
+        self.image_encoder = self._session(card.graphs["image_encoder"])
+        self.grasp_decoder = self._session(card.graphs["grasp_decoder"])
+        self.text_encoder = self._session(card.graphs["text_encoder"])
+        self.provider = active_provider(self.image_encoder)
+        self._check_graph_names()
+        self.tokenizer = Tokenizer.from_file(str(self.folder / card.tokenizer))
+        self.tokenizer.no_padding()
+        self.tokenizer.enable_truncation(max_length=card.max_tokens)
+
+    def _session(self, file_name: str) -> Any:
+        path = self.folder / file_name
+        try:
+            return create_session(path, self.sessions)
+        except Exception as error:  # onnxruntime raises its own untyped errors
+            raise ModelFolderError(f"onnxruntime cannot load {path}: {error}") from error
+
+    def _check_graph_names(self) -> None:
+        def names(values: Sequence[Any]) -> list[str]:
+            return [value.name for value in values]
+
+        expectations = [
+            ("image_encoder", names(self.image_encoder.get_inputs()), ["image"]),
+            ("image_encoder", names(self.image_encoder.get_outputs()), self.feature_names),
+            (
+                "grasp_decoder",
+                names(self.grasp_decoder.get_inputs()),
+                [*self.feature_names, "text_tokens", "text_mask"],
+            ),
+            ("grasp_decoder", names(self.grasp_decoder.get_outputs()), self.decoder_output_names),
+            ("text_encoder", names(self.text_encoder.get_inputs()), list(self.card.text_inputs)),
+        ]
+        for graph, found, expected in expectations:
+            if sorted(found) != sorted(expected):
+                raise ModelFolderError(f"{graph}.onnx has {found}, card.json says {expected}")
+
+    # --- decode --------------------------------------------------------------------------------
+
+    def prepare(self, image: NDArray[np.uint8]) -> Frame:
+        """Upright RGB uint8 [H,W,3] → the model input, resampled as in training."""
+        tensor, box = model_input(image, self.input_size, self.mean, self.std)
+        return Frame(tensor[0], box, box.width, box.height)
+
+    def frame_from_bytes(self, data: bytes, header: imageio.ImageHeader | None = None) -> Frame:
+        """Encoded picture → Frame (maskgrasp.imageio; raises imageio.ImageDecodeError)."""
+        return self.prepare(imageio.decode(data, header))
+
+    # --- text ----------------------------------------------------------------------------------
+
+    def tokenize(self, prompts: Sequence[str]) -> dict[str, NDArray[np.int64]]:
+        """Token ids padded to the longest prompt of the batch (int64 [P,K])."""
+        encodings = self.tokenizer.encode_batch(list(prompts))
+        length = max(len(encoding.ids) for encoding in encodings)
+        arrays = {
+            name: np.zeros((len(encodings), length), np.int64) for name in self.card.text_inputs
+        }
+        for row, encoding in enumerate(encodings):
+            count = len(encoding.ids)
+            arrays["input_ids"][row, :count] = encoding.ids
+            arrays["attention_mask"][row, :count] = 1
+            if "token_type_ids" in arrays:
+                arrays["token_type_ids"][row, :count] = encoding.type_ids
+        return arrays
+
+    def encode_text(self, prompts: Sequence[str]) -> list[FloatArray]:
+        """Token embeddings of each prompt, unpadded: a list of float32 [k_i, D]."""
+        if not prompts:
+            return []
+        inputs = self.tokenize(prompts)
+        embeddings = self.text_encoder.run(["token_embeddings"], inputs)[0]  # [P,K,D]
+        lengths = inputs["attention_mask"].sum(axis=1)
+        return [
+            np.ascontiguousarray(embeddings[row, :length], dtype=np.float32)
+            for row, length in enumerate(lengths)
+        ]
+
+    def text_embeddings(
+        self, prompts: Sequence[str], cache: EmbeddingCache | None = None
+    ) -> tuple[list[FloatArray], list[bool]]:
+        """Embeddings of `prompts` and, per prompt, whether `cache` had it (misses are added)."""
+        if cache is None:
+            return self.encode_text(prompts), [False] * len(prompts)
+        keys = [cache.key(prompt) for prompt in prompts]
+        found = {key: cache.get(key) for key in dict.fromkeys(keys)}
+        missing = [key for key, embedding in found.items() if embedding is None]
+        for key, embedding in zip(missing, self.encode_text(missing), strict=True):
+            cache.put(key, embedding)
+            found[key] = embedding
+        return [found[key] for key in keys], [key not in missing for key in keys]  # type: ignore[misc]
+
+    def pad_text(self, embeddings: Sequence[FloatArray]) -> tuple[FloatArray, FloatArray]:
+        """Stack per-prompt embeddings: tokens [P,K,D] zero-padded, mask [P,K] (1 = real)."""
+        length = max(embedding.shape[0] for embedding in embeddings)
+        tokens = np.zeros((len(embeddings), length, self.card.text_dim), np.float32)
+        mask = np.zeros((len(embeddings), length), np.float32)
+        for row, embedding in enumerate(embeddings):
+            tokens[row, : embedding.shape[0]] = embedding
+            mask[row, : embedding.shape[0]] = 1.0
+        return tokens, mask
+
+    # --- model ---------------------------------------------------------------------------------
+
+    def grasp_network(
+        self, images: FloatArray, prompts_per_image: Sequence[int], embeddings: list[FloatArray]
+    ) -> dict[str, FloatArray]:
+        """Image encoder on [B,3,S,S], features repeated per prompt, decoder on all rows."""
+        features = self.image_encoder.run(self.feature_names, {"image": images})
+        counts = np.asarray(prompts_per_image)
+        repeated = [np.repeat(feature, counts, axis=0) for feature in features]  # [R,...]
+        inputs = dict(zip(self.feature_names, repeated, strict=True))
+        inputs["text_tokens"], inputs["text_mask"] = self.pad_text(embeddings)
+        values = self.grasp_decoder.run(self.decoder_output_names, inputs)
+        return dict(zip(self.decoder_output_names, values, strict=True))
+
+    # --- postprocess ---------------------------------------------------------------------------
+
+    def postprocess(
+        self,
+        outputs: dict[str, FloatArray],
+        row: int,
+        letterbox: geometry.Letterbox,
+        prompt: str,
+        options: RequestOptions,
+    ) -> PromptResult:
+        """Calibrate, map to the original image, drop non-executable grasps, NMS, top_k."""
+        calibration = self.calibration
+        presence = float(sigmoid(outputs["presence"][row] / calibration.presence_temperature))
+        scores = sigmoid(outputs["scores"][row] / calibration.score_temperature)  # [M]
+        all_rects = letterbox.to_original(outputs["rects"][row])  # [M,5]
+        raw = None
+        if options.raw:
+            raw = RawRanking(
+                all_rects.astype(np.float64, copy=True),
+                outputs["scores"][row].astype(np.float64),
+                float(outputs["presence"][row]),
+            )
+        grasps = all_rects
+        grasps[:, 4] = geometry.wrap_angle(grasps[:, 4])
+        inside = geometry.centres_inside(grasps, letterbox.width, letterbox.height)
+        grasps, scores = grasps[inside], scores[inside]
+        candidates = len(grasps)
+        executable = geometry.within_gripper_limits(
+            grasps[:, 2], grasps[:, 3], options.max_opening_px, options.min_jaw_px
+        )
+        if options.gripper_filter is not None and len(grasps):
+            executable &= options.gripper_filter(grasps)
+        grasps, scores = grasps[executable], scores[executable]
+        found = presence >= self.presence_threshold
+        if found and len(grasps) and options.top_k > 0:
+            kept = geometry.rotated_nms(
+                grasps, scores, iou_threshold=options.nms_iou, max_keep=options.top_k
+            )
+        else:
+            # "Not in this scene": below the presence threshold no grasp is offered.
+            kept = np.zeros(0, dtype=np.int64)
+        grasps, scores = grasps[kept], scores[kept]
+        attention = outputs.get("attention")
+        return PromptResult(
+            prompt=prompt,
+            found=found,
+            presence=presence,
+            grasps=grasps,
+            scores=scores,
+            corners=geometry.corners(grasps) if len(grasps) else np.zeros((0, 4, 2)),
+            dropped_by_gripper_limits=int(candidates - int(executable.sum())),
+            candidates=candidates,
+            poses=options.poses(grasps) if options.poses is not None else None,
+            attention=attention[row] if attention is not None else None,
+            raw=raw,
+        )
+
+    # --- the whole pipeline --------------------------------------------------------------------
+
+    def run(
+        self, queries: Sequence[Query], cache: EmbeddingCache | None = None
+    ) -> tuple[list[list[PromptResult]], dict[str, float]]:
+        """Text (for queries without embeddings), model and postprocess for a batch of frames.
+
+        Returns each query's results and the batch's text / model / postprocess times in ms.
+        """
+        started = time.perf_counter()
+        embeddings: list[FloatArray] = []
+        for query in queries:
+            if query.embeddings is None:
+                query.embeddings = self.text_embeddings(query.prompts, cache)[0]
+            embeddings.extend(query.embeddings)
+        text_done = time.perf_counter()
+        images = np.stack([query.frame.model_input for query in queries])  # [B,3,S,S]
+        outputs = self.grasp_network(images, [len(query.prompts) for query in queries], embeddings)
+        model_done = time.perf_counter()
+        answers: list[list[PromptResult]] = []
+        row = 0
+        for query in queries:
+            results = []
+            for prompt in query.prompts:
+                results.append(
+                    self.postprocess(outputs, row, query.frame.letterbox, prompt, query.options)
+                )
+                row += 1
+            answers.append(results)
+        finished = time.perf_counter()
+        timing = {
+            TEXT: (text_done - started) * 1000.0,
+            MODEL: (model_done - text_done) * 1000.0,
+            POSTPROCESS: (finished - model_done) * 1000.0,
+        }
+        return answers, timing
+
+    def predict(
+        self, image: NDArray[np.uint8], prompts: Sequence[str], **options: Any
+    ) -> list[PromptResult]:
+        """One upright RGB picture and its prompts, every stage (a convenience for scripts)."""
+        answers, _ = self.run(
+            [Query(self.prepare(image), list(prompts), RequestOptions(**options))]
+        )
+        return answers[0]
+
+    def time_model(self, frame: Frame, embeddings: list[FloatArray], repeats: int) -> float:
+        """Median ms of image encoder + grasp decoder for one frame, after one warm-up run."""
+        images = frame.model_input[None]  # [1,3,S,S]
+        times = []
+        for index in range(repeats + 1):
+            started = time.perf_counter()
+            self.grasp_network(images, [len(embeddings)], embeddings)
+            if index:
+                times.append((time.perf_counter() - started) * 1000.0)
+        return float(np.median(times))
+
+    def warmup(self, runs: int = 3) -> dict[str, float]:
+        """Run every graph a few times; returns the median ms of the grasp network and text."""
+        frame = self.prepare(np.zeros((self.input_size, self.input_size, 3), np.uint8))
+        text_times = []
+        for _ in range(max(1, runs)):
+            started = time.perf_counter()
+            embeddings = self.encode_text(["warm up the model"])
+            text_times.append((time.perf_counter() - started) * 1000.0)
+        return {
+            "grasp_network_ms": self.time_model(frame, embeddings, max(1, runs)),
+            "text_encoder_ms": float(np.median(text_times)),
+        }
