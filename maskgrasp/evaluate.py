@@ -8,6 +8,9 @@ seen/ and unseen/ subfolders both are evaluated (so is --split all on one folder
 category). A prediction is scored with maskgrasp.metrics.grasp_success in the Grasp-Anything
 label convention, in original-image pixels (the model's rectangles go back through the
 letterbox). Top-1 is the highest-scored proposal; top-k takes the k best after rotated NMS.
+Proposal recall: recall@M is the share of present prompts for which any of the M raw
+proposals the scorer ranks (before NMS and gripper filters) succeeds; printed with recall@64,
+"top-1 | recalled" and the median rank of the first good proposal, per split and prompt kind.
 Absent-target figures use the presence threshold (the checkpoint's calibration file, the
 exported card's, or 0.5): the false-grasp rate on absent prompts, and the success rate on
 present prompts counting a prompt the model calls absent as a failure.
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +38,13 @@ from maskgrasp.metrics import (
 )
 
 NMS_IOU = 0.3
+RECALL_AT = 64  # recall@64 is reported beside recall@M whatever M a model has
+KINDS = ("name", "colour", "size", "position", "part")
+PART_PATTERN = re.compile(r"\bby (its|the) \w+$")
+POSITION_PATTERN = re.compile(
+    r"\b(left|right|leftmost|rightmost|top|bottom|middle|centre|center)\b"
+)
+SIZE_WORDS = {"small", "large", "big", "tiny", "smaller", "larger", "bigger", "smallest", "largest"}
 
 
 @dataclass
@@ -48,6 +59,9 @@ class Record:
     success_top_k: bool
     top_score: float  # logit of the top-ranked proposal
     presence: float  # presence logit
+    kind: str = "name"  # prompt kind: part, position, size, colour or name (prompt_kind)
+    proposals: int = 0  # M: how many raw proposals the scorer ranked
+    first_good_rank: int | None = None  # 0-based rank of the first successful proposal
 
 
 class Predictor(Protocol):
@@ -101,37 +115,70 @@ class CheckpointPredictor:
 
 
 class ExportedPredictor:
-    """An exported model folder run with onnxruntime (maskgrasp.runtime), preprocessed as served."""
+    """An exported model folder run through maskgrasp.pipeline, preprocessed as served.
+
+    The pipeline returns the raw ranking (every proposal, before the service's outside-image
+    filter, gripper limits and NMS) by the `raw` request option; frames are batched.
+    """
 
     def __init__(self, folder: str | Path):
-        from maskgrasp.runtime import GraspRuntime
+        from maskgrasp.pipeline import GraspPipeline
 
-        self.runtime = GraspRuntime(folder)
+        self.pipeline = GraspPipeline(folder)
 
     def predict(self, raws: list[Any]) -> list[tuple[np.ndarray, np.ndarray, float]]:
-        from PIL import Image
+        from maskgrasp.pipeline import Query, RequestOptions
 
+        options = RequestOptions(top_k=0, raw=True)
+        queries = [Query(self.pipeline.prepare(raw.image), [raw.prompt], options) for raw in raws]
+        answers, _ = self.pipeline.run(queries)
         results = []
-        for raw in raws:
-            model_input, box = self.runtime.preprocess(Image.fromarray(raw.image))
-            tokens, mask = self.runtime.pad_text(self.runtime.encode_text([raw.prompt]))
-            outputs = self.runtime.run_grasp_network(model_input, tokens, mask)
-            rects = box.to_original(outputs["rects"][0].astype(np.float64))
-            scores = outputs["scores"][0].astype(np.float64)
-            results.append((rects, scores, float(outputs["presence"][0])))
+        for (result,) in answers:
+            assert result.raw is not None
+            results.append((result.raw.rects, result.raw.score_logits, result.raw.presence_logit))
         return results
+
+
+def prompt_kind(prompt: str, category: str) -> str:
+    """part ("... by its handle"), position, size, colour or a plain name, from the wording."""
+    text = prompt.lower().rstrip(".?! ")
+    if PART_PATTERN.search(text):
+        return "part"
+    before, found, after = text.rpartition(category.lower().replace("_", " "))
+    if found and POSITION_PATTERN.search(after):
+        return "position"
+    attributes = before.rpartition(" the ")[2].split() if found else []
+    if any(word in SIZE_WORDS for word in attributes):
+        return "size"
+    return "colour" if attributes else "name"
+
+
+def first_good_rank(rects: np.ndarray, scores: np.ndarray, gt_labels: np.ndarray) -> int | None:
+    """0-based rank (by score) of the first raw proposal that succeeds; None when none does."""
+    order = np.argsort(-scores, kind="stable")
+    labels = geometry.to_grasp_anything(rects[order])
+    for rank, label in enumerate(labels):
+        if grasp_success(label, gt_labels):
+            return rank
+    return None
 
 
 def score_sample(
     raw: Any, rects: np.ndarray, scores: np.ndarray, presence: float, top_k: int
 ) -> Record:
-    """Top-1 and top-k success of one prompt against its target's grasps."""
+    """Top-1, top-k and proposal recall of one prompt against its target's grasps.
+
+    `rects` [M,5] / `scores` [M] are the raw ranking, before NMS and gripper filters; the
+    target's grasps are the part's for part prompts (the dataset's `target_grasps`).
+    """
     success = success_k = False
+    rank = None
     order = np.argsort(-scores, kind="stable")
     top_score = float(scores[order[0]]) if len(scores) else float("-inf")
     if raw.present and len(raw.target_grasps) and len(rects):
         gt_labels = geometry.to_grasp_anything(raw.target_grasps)
-        success = grasp_success(geometry.to_grasp_anything(rects[order[0]])[0], gt_labels)
+        rank = first_good_rank(rects, scores, gt_labels)
+        success = rank == 0
         kept = geometry.rotated_nms(rects, scores, iou_threshold=NMS_IOU, max_keep=top_k)
         success_k = top_k_success(geometry.to_grasp_anything(rects[kept]), gt_labels, k=top_k)
     return Record(
@@ -143,6 +190,9 @@ def score_sample(
         bool(success_k),
         top_score,
         presence,
+        prompt_kind(raw.prompt, raw.category),
+        len(rects),
+        rank,
     )
 
 
@@ -194,6 +244,12 @@ def summarise(
         return list(bootstrap_interval(values)) if len(values) else None
 
     return {
+        **proposal_recall(present),
+        "by_kind": {
+            kind: proposal_recall(rows)
+            for kind in KINDS
+            if (rows := [r for r in present if r.kind == kind])
+        },
         "n": len(present),
         "n_absent": len(absent),
         "success": rate(top1),
@@ -209,6 +265,30 @@ def summarise(
         "presence_auroc": auroc(
             np.array([r.presence for r in records]), present_flags.astype(float)
         ),
+    }
+
+
+def proposal_recall(present: list[Record]) -> dict[str, Any]:
+    """recall@M, recall@64, top-1 | recalled and the median rank of the first good proposal.
+
+    recall@M: the share of present prompts for which some raw proposal (before NMS and
+    gripper filters) succeeds; "top-1 | recalled": top-1 success among those prompts.
+    """
+    ranks = [r.first_good_rank for r in present]
+    recalled = [r for r, rank in zip(present, ranks, strict=True) if rank is not None]
+    good = [rank for rank in ranks if rank is not None]
+
+    def share(count: int, total: int) -> float | None:
+        return count / total if total else None
+
+    return {
+        "n": len(present),
+        "success": share(sum(r.success for r in present), len(present)),
+        "proposals": max((r.proposals for r in present), default=0),
+        "recall": share(len(recalled), len(present)),
+        f"recall_at_{RECALL_AT}": share(sum(rank < RECALL_AT for rank in good), len(present)),
+        "success_given_recalled": share(sum(r.success for r in recalled), len(recalled)),
+        "median_first_good_rank": float(np.median(good)) if good else None,
     }
 
 
@@ -247,18 +327,13 @@ def build_predictor(
     checkpoint: str | None, model: str | None, device: str = "cpu"
 ) -> tuple[Predictor, dict[str, float]]:
     """The predictor and its calibration (card's for an exported model, defaults otherwise)."""
+    from maskgrasp.card import Calibration
+
     if model:
         exported = ExportedPredictor(model)
-        runtime = exported.runtime
-        calibration = {
-            "presence_threshold": runtime.presence_threshold,
-            "presence_temperature": runtime.presence_temperature,
-            "score_temperature": runtime.score_temperature,
-        }
-        return exported, calibration
+        return exported, exported.pipeline.calibration.to_dict()
     assert checkpoint is not None
-    defaults = {"presence_threshold": 0.5, "presence_temperature": 1.0, "score_temperature": 1.0}
-    return CheckpointPredictor(checkpoint, device), defaults
+    return CheckpointPredictor(checkpoint, device), Calibration().to_dict()
 
 
 def print_table(report: dict[str, Any], top_k: int) -> None:
@@ -276,9 +351,35 @@ def print_table(report: dict[str, Any], top_k: int) -> None:
         print(
             f"{name:<8} {row['n']:>6} {show(row['success']):>7} {f'[{low:.3f},{high:.3f}]':>15} {show(row[f'success_top{top_k}']):>7} {row['n_absent']:>8} {show(row['absent_false_grasp_rate']):>11} {show(row['success_at_presence_threshold']):>9}"
         )
+    print_recall(report)
     if "H" in report:
         low, high = report["H_ci95"]
         print(f"H = 2SU/(S+U) = {report['H']:.3f}  95% CI [{low:.3f}, {high:.3f}]")
+
+
+def print_recall(report: dict[str, Any]) -> None:
+    """Proposal recall per split and prompt kind (issue: recall as a first-class figure)."""
+
+    def show(value: float | None) -> str:
+        return "-" if value is None else f"{value:.3f}"
+
+    print(
+        f"{'split':<8} {'kind':<9} {'n':>5} {'top-1':>7} {'recall@M':>9} {f'recall@{RECALL_AT}':>9}"
+        f" {'top-1|rec':>9} {'med rank':>8}"
+    )
+    for name in ("seen", "unseen", "all"):
+        row = report.get(name)
+        if not isinstance(row, dict):
+            continue
+        for kind, figures in [("any", row), *row["by_kind"].items()]:
+            median = figures["median_first_good_rank"]
+            recall_m = f"{show(figures['recall'])}@{figures['proposals']}"
+            print(
+                f"{name:<8} {kind:<9} {figures['n']:>5} {show(figures['success']):>7}"
+                f" {recall_m:>9} {show(figures[f'recall_at_{RECALL_AT}']):>9}"
+                f" {show(figures['success_given_recalled']):>9}"
+                f" {'-' if median is None else f'{median:g}':>8}"
+            )
 
 
 def evaluate(

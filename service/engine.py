@@ -1,15 +1,25 @@
-"""The inference engine behind ``POST /grasp``: model loading, admission control, the stages.
+"""The engine behind ``POST /grasp``: loading, admission, the dynamic-batching queue, the executor.
+
+It only calls maskgrasp.pipeline; every stage (decode, text, model, postprocess, poses) is
+written there once. A request flows one way: router → engine (prepare, queue, batch) →
+pipeline → engine → router.
 
 - Loading runs in a thread at startup (the server answers /healthz meanwhile): verify and open
   the exported folder, encode the warm prompts, run a warmup; any failure leaves the engine
   "failed" with the reason, which /readyz reports, instead of crashing the process.
-- Admission: at most `max_concurrent_inferences` requests run inference at once (each uses the
-  session's intra-op threads) and at most `max_queued_requests` wait; beyond that the answer is
-  503 `overloaded` with Retry-After at once, from service/admission.py's middleware before the
-  body is read. The whole wait + run is bounded by the request timeout (504); a slot (and the
-  request's admission ticket) is given back only when its thread has really finished.
-- Inference runs off the event loop in a dedicated thread pool: decode, text (LRU cache),
-  grasp network (image encoded once for every prompt), postprocess, optional depth poses.
+- Admission: at most `max_concurrent_inferences` model runs at once and `max_queued_requests`
+  requests besides; beyond that the answer is 503 `overloaded` with Retry-After at once, from
+  service/admission.py's middleware before the body is read. The whole request is bounded by
+  the request timeout (504); its admission ticket is given back only when the threads working
+  on it have really finished.
+- Prepare (a small thread pool): decode + letterbox (the training decoder), depth, text
+  embeddings (LRU cache). Then the request joins the batching queue.
+- Dynamic batching (the event loop's batcher task): the first queued request opens a batch;
+  while more admitted requests are on their way it waits up to MASKGRASP_BATCH_WINDOW_MS for
+  them, up to MASKGRASP_MAX_BATCH_SIZE requests, then one pipeline run (one image-encoder run
+  over the frames, one decoder run over every frame × prompt row) serves them all. A lone
+  request never waits; a window of 0 runs every request alone. When a batch fails, each of its
+  requests is rerun alone, so one bad request gets its 500 and its batch-mates their answers.
 """
 
 from __future__ import annotations
@@ -24,17 +34,28 @@ from typing import Any
 
 import numpy as np
 
-from maskgrasp.runtime import GraspRuntime, PromptResult
+from maskgrasp.pipeline import (
+    DECODE,
+    MODEL,
+    POSTPROCESS,
+    TEXT,
+    GraspPipeline,
+    PromptResult,
+    Query,
+    RequestOptions,
+)
+from maskgrasp.sessions import SessionSettings
 from service import pose
 from service.admission import Admission, Ticket
 from service.errors import ApiError
-from service.images import configure_pillow, decode_for_model
+from service.images import configure_pillow, decode_upload
 from service.metrics import ServiceMetrics
 from service.parsing import GraspQuery
 from service.settings import Settings
-from service.text_cache import TextEmbeddingCache, normalise_prompt
+from service.text_cache import TextEmbeddingCache
 
 logger = logging.getLogger("service.engine")
+PREPARE_THREADS = 2
 
 
 @dataclass
@@ -46,6 +67,18 @@ class Outcome:
     poses: list[list[pose.GraspPose] | None]
     timing_ms: dict[str, float]
     attention: list[np.ndarray | None] = field(default_factory=list)  # [Hf,Wf] per prompt
+    batch_size: int = 1
+
+
+@dataclass
+class Job:
+    """A prepared request waiting for (or in) a batch."""
+
+    query: Query
+    text_cached: list[bool]
+    timing_ms: dict[str, float]
+    deadline: float
+    future: asyncio.Future[Outcome]
 
 
 class Engine:
@@ -54,17 +87,21 @@ class Engine:
         self.metrics = metrics
         self.state = "loading"
         self.reason = "the model is loading"
-        self.runtime: GraspRuntime | None = None
+        self.pipeline: GraspPipeline | None = None
         self.latency_ms: dict[str, float] = {}
         self.startup_s: float | None = None
         self.cache = TextEmbeddingCache(settings.text_cache_size)
+        self.prepare_pool = ThreadPoolExecutor(PREPARE_THREADS, thread_name_prefix="prepare")
         self.executor = ThreadPoolExecutor(
             max_workers=settings.max_concurrent_inferences, thread_name_prefix="inference"
         )
-        self._slots = asyncio.Semaphore(settings.max_concurrent_inferences)
         self.admission = Admission(
             settings.max_concurrent_inferences + settings.max_queued_requests
         )
+        self._queue: asyncio.Queue[Job] | None = None
+        self._batcher: asyncio.Task[None] | None = None
+        self._slots: asyncio.Semaphore | None = None
+        self._in_batches = 0  # requests taken from the queue whose batch has not finished
         self._loader: threading.Thread | None = None
         configure_pillow(settings.max_image_pixels)
 
@@ -80,33 +117,35 @@ class Engine:
 
     def load(self) -> None:
         started = time.perf_counter()
+        settings = self.settings
         try:
-            runtime = GraspRuntime(
-                self.settings.model_dir,
-                intra_op_threads=self.settings.resolved_intra_op_threads(),
-                check_hashes=self.settings.check_model_hashes,
-                presence_threshold=self.settings.presence_threshold,
+            providers = tuple(settings.providers.split(",")) if settings.providers else None
+            pipeline = GraspPipeline(
+                settings.model_dir,
+                SessionSettings(settings.resolved_intra_op_threads(), providers=providers),
+                check_hashes=settings.check_model_hashes,
+                presence_threshold=settings.presence_threshold,
             )
-            for prompt in self.settings.warm_prompts:
-                key = normalise_prompt(prompt)
-                if key:
-                    self.cache.put(key, runtime.encode_text([key])[0])
-            self.latency_ms = runtime.warmup(self.settings.warmup_runs)
+            pipeline.text_embeddings(
+                [prompt for prompt in settings.warm_prompts if self.cache.key(prompt)], self.cache
+            )
+            self.latency_ms = pipeline.warmup(settings.warmup_runs)
         except Exception as error:  # any failure must leave a reason, never a crash
             self.state, self.reason = "failed", f"model not loaded: {error}"
-            logger.error("model folder %s refused: %s", self.settings.model_dir, error)
+            logger.error("model folder %s refused: %s", settings.model_dir, error)
             return
-        self.runtime = runtime
+        self.pipeline = pipeline
         self.startup_s = time.perf_counter() - started
         self.state, self.reason = "ready", "ready"
         self.metrics.ready.set(1)
         logger.info(
-            "model %s %s ready in %.2f s (grasp network %.1f ms, %d threads)",
-            runtime.card.get("name"),
-            runtime.card.get("version"),
+            "model %s %s ready in %.2f s (grasp network %.1f ms, %d threads, %s)",
+            pipeline.card.name,
+            pipeline.card.version,
             self.startup_s,
             self.latency_ms.get("grasp_network_ms", float("nan")),
-            runtime.intra_op_threads,
+            pipeline.intra_op_threads,
+            pipeline.provider,
         )
 
     def wait_loaded(self, timeout_s: float | None = None) -> None:
@@ -114,6 +153,9 @@ class Engine:
             self._loader.join(timeout_s)
 
     def shutdown(self) -> None:
+        if self._batcher is not None:
+            self._batcher.cancel()
+        self.prepare_pool.shutdown(wait=True, cancel_futures=False)
         self.executor.shutdown(wait=True, cancel_futures=False)
 
     # --- admission ---------------------------------------------------------------------------
@@ -124,7 +166,7 @@ class Engine:
         return ApiError(503, "overloaded", "too many requests in flight; retry later", retry)
 
     async def run(self, query: GraspQuery, started: float, ticket: Ticket | None) -> Outcome:
-        """Wait for a slot (bounded queue), run `infer` in the pool; 503/504 as documented.
+        """Prepare, queue, batch, answer; 503/504 as documented.
 
         `ticket` is the request's admission (service/admission.py); without one (a caller
         that bypasses the middleware) the engine takes its own or answers 503 `overloaded`.
@@ -144,68 +186,51 @@ class Engine:
 
     async def _run_admitted(self, query: GraspQuery, started: float, ticket: Ticket) -> Outcome:
         deadline = started + self.settings.request_timeout_s
-        self.metrics.queued.inc()
-        try:
-            async with asyncio.timeout(max(0.0, deadline - time.perf_counter())):
-                await self._slots.acquire()
-        except TimeoutError:
-            self.metrics.rejected.labels("timeout").inc()
-            raise ApiError(504, "timeout", "timed out waiting for an inference slot") from None
-        finally:
-            self.metrics.queued.dec()
         loop = asyncio.get_running_loop()
         try:
-            future = loop.run_in_executor(self.executor, self.infer, query)
+            prepared = loop.run_in_executor(self.prepare_pool, self.prepare, query)
         except RuntimeError:  # the pool is shutting down
-            self._slots.release()
             raise ApiError(503, "not_ready", "the service is shutting down") from None
-        # The slot and the admission are freed when the thread is done, even if this request
-        # has timed out meanwhile.
+        # The admission is given back when the preparing thread and the batch are done, even if
+        # this request has timed out meanwhile.
         ticket.hold()
-
-        def thread_done(_: object) -> None:
-            self._slots.release()
-            ticket.release()
-
-        future.add_done_callback(thread_done)
+        prepared.add_done_callback(lambda _: ticket.release())
+        self.metrics.queued.inc()
         try:
+            query_prepared, cached, timing = await asyncio.wait_for(
+                asyncio.shield(prepared), max(0.0, deadline - time.perf_counter())
+            )
+            job = Job(query_prepared, cached, timing, deadline, loop.create_future())
+            ticket.hold()
+            job.future.add_done_callback(lambda _: ticket.release())
+            self._enqueue(job)
             return await asyncio.wait_for(
-                asyncio.shield(future), max(0.0, deadline - time.perf_counter())
+                asyncio.shield(job.future), max(0.0, deadline - time.perf_counter())
             )
         except TimeoutError:
             self.metrics.rejected.labels("timeout").inc()
             raise ApiError(504, "timeout", "the inference took too long") from None
+        finally:
+            self.metrics.queued.dec()
 
-    # --- the stages (in a pool thread) --------------------------------------------------------
+    # --- prepare (a pool thread) -------------------------------------------------------------
 
-    def text_embeddings(
-        self, runtime: GraspRuntime, prompts: list[str]
-    ) -> tuple[list[np.ndarray], list[bool]]:
-        keys = [normalise_prompt(prompt) for prompt in prompts]
-        found = {key: self.cache.get(key) for key in dict.fromkeys(keys)}
-        missing = [key for key, embedding in found.items() if embedding is None]
-        if missing:
-            for key, embedding in zip(missing, runtime.encode_text(missing), strict=True):
-                self.cache.put(key, embedding)
-                found[key] = embedding
-        cached = [key not in missing for key in keys]
-        self.metrics.cache_hits.inc(sum(cached))
-        self.metrics.cache_misses.inc(len(cached) - sum(cached))
-        return [found[key] for key in keys], cached  # type: ignore[misc]
-
-    def infer(self, query: GraspQuery) -> Outcome:
-        runtime = self.runtime
-        if runtime is None:
+    def prepare(self, query: GraspQuery) -> tuple[Query, list[bool], dict[str, float]]:
+        """Decode, depth, letterbox and text embeddings of one request; 4xx as ApiError."""
+        pipeline = self.pipeline
+        if pipeline is None:
             raise ApiError(503, "not_ready", self.reason)
         settings = self.settings
-        times = [time.perf_counter()]
-        image, width, height = decode_for_model(
-            query.image_bytes,
-            settings.max_image_pixels,
-            settings.max_image_side,
-            runtime.input_size,
+        started = time.perf_counter()
+        image, header = decode_upload(
+            query.image_bytes, settings.max_image_pixels, settings.max_image_side
         )
-        depth_m, intrinsics = None, None
+        options = RequestOptions(
+            top_k=query.top_k,
+            nms_iou=settings.nms_iou,
+            max_opening_px=query.max_opening_px,
+            min_jaw_px=query.min_jaw_px,
+        )
         if query.depth_bytes is not None:
             try:
                 intrinsics = pose.CameraIntrinsics.from_fields(dict(query.intrinsics))
@@ -215,72 +240,152 @@ class Engine:
                     max_pixels=settings.max_image_pixels,
                     max_bytes=settings.max_body_bytes,
                 )
-                pose.check_aligned(depth_m, width, height)
+                pose.check_aligned(depth_m, header.width, header.height)
             except pose.DepthError as error:
                 raise ApiError(error.status_code, error.code, error.message) from None
-        model_input, letterbox = runtime.preprocess(image, original_size=(width, height))
-        times.append(time.perf_counter())
+            if intrinsics is not None:
+                camera = intrinsics
+                if query.max_opening_m is not None:
+                    options.gripper_filter = pose.metric_gripper_filter(
+                        depth_m, camera, query.max_opening_m
+                    )
+                options.poses = lambda grasps: pose.grasp_poses(grasps, depth_m, camera)
+        frame = pipeline.prepare(image)
+        decoded = time.perf_counter()
         try:
-            embeddings, cached = self.text_embeddings(runtime, query.prompts)
-            tokens, mask = runtime.pad_text(embeddings)
-            times.append(time.perf_counter())
-            outputs = runtime.run_grasp_network(model_input, tokens, mask)
-        except ApiError:
-            raise
+            embeddings, cached = pipeline.text_embeddings(query.prompts, self.cache)
         except Exception as error:  # onnxruntime failures: this request only
-            logger.exception("inference failed")
+            logger.exception("text encoding failed")
             raise ApiError(500, "inference_failed", f"inference failed: {error}") from None
-        times.append(time.perf_counter())
-        gripper_filter = None
-        if depth_m is not None and intrinsics is not None and query.max_opening_m is not None:
-            gripper_filter = pose.metric_gripper_filter(depth_m, intrinsics, query.max_opening_m)
-        results = [
-            runtime.postprocess(
-                outputs,
-                row,
-                letterbox,
-                prompt=prompt,
-                top_k=query.top_k,
-                nms_iou=settings.nms_iou,
-                max_opening_px=query.max_opening_px,
-                min_jaw_px=query.min_jaw_px,
-                gripper_filter=gripper_filter,
-            )
-            for row, prompt in enumerate(query.prompts)
-        ]
-        poses: list[list[pose.GraspPose] | None] = [
-            pose.grasp_poses(result.grasps, depth_m, intrinsics)
-            if depth_m is not None and intrinsics is not None
-            else None
-            for result in results
-        ]
-        times.append(time.perf_counter())
-        stages = ("decode", "text", "model", "postprocess")
-        timing = {name: (times[i + 1] - times[i]) * 1000.0 for i, name in enumerate(stages)}
-        attention = outputs.get("attention")
-        return Outcome(
-            width=width,
-            height=height,
-            results=results,
-            text_cached=cached,
-            poses=poses,
-            timing_ms=timing,
-            attention=[
-                attention[row] if attention is not None else None for row in range(len(results))
-            ],
+        self.metrics.cache_hits.inc(sum(cached))
+        self.metrics.cache_misses.inc(len(cached) - sum(cached))
+        timing = {
+            DECODE: (decoded - started) * 1000.0,
+            TEXT: (time.perf_counter() - decoded) * 1000.0,
+        }
+        return Query(frame, list(query.prompts), options, embeddings), cached, timing
+
+    # --- the batching queue (event loop) -----------------------------------------------------
+
+    def _enqueue(self, job: Job) -> None:
+        if self._queue is None or self._batcher is None or self._batcher.done():
+            self._queue = asyncio.Queue()
+            self._slots = asyncio.Semaphore(self.settings.max_concurrent_inferences)
+            self._batcher = asyncio.get_running_loop().create_task(self._batch_forever())
+        self._queue.put_nowait(job)
+
+    def _more_coming(self, queue: asyncio.Queue[Job], batch: list[Job]) -> bool:
+        """Admitted requests neither queued nor in a batch yet (being read or prepared)."""
+        return self.admission.admitted - self._in_batches - queue.qsize() - len(batch) > 0
+
+    async def _batch_forever(self) -> None:
+        assert self._queue is not None and self._slots is not None
+        queue, slots = self._queue, self._slots
+        loop = asyncio.get_running_loop()
+        window_s = self.settings.batch_window_ms / 1000.0
+        limit = self.settings.max_batch_size if window_s > 0 else 1
+        while True:
+            await slots.acquire()
+            batch = [await queue.get()]
+            closes = loop.time() + window_s
+            while len(batch) < limit:
+                if not queue.empty():
+                    batch.append(queue.get_nowait())
+                    continue
+                remaining = closes - loop.time()
+                if remaining <= 0 or not self._more_coming(queue, batch):
+                    break
+                try:
+                    batch.append(await asyncio.wait_for(queue.get(), remaining))
+                except TimeoutError:
+                    break
+            now = time.perf_counter()
+            for job in batch:
+                if job.deadline <= now:  # answered 504 already: do not spend the model on it
+                    job.future.cancel()
+            live = [job for job in batch if not job.future.done()]
+            if not live:
+                slots.release()
+                continue
+            self._in_batches += len(live)
+            try:
+                future = loop.run_in_executor(self.executor, self._infer_batch, live)
+            except RuntimeError:  # the pool is shutting down
+                self._in_batches -= len(live)
+                slots.release()
+                for job in live:
+                    job.future.set_exception(ApiError(503, "not_ready", "shutting down"))
+                continue
+            future.add_done_callback(lambda done, jobs=live: self._deliver(jobs, done))
+
+    def _deliver(self, jobs: list[Job], done: asyncio.Future[list[Outcome | ApiError]]) -> None:
+        assert self._slots is not None
+        self._in_batches -= len(jobs)
+        self._slots.release()
+        error = done.exception()
+        answers: list[Outcome | ApiError] = (
+            [ApiError(500, "inference_failed", f"inference failed: {error}")] * len(jobs)
+            if error is not None
+            else done.result()
         )
+        now = time.perf_counter()
+        for job, answer in zip(jobs, answers, strict=True):
+            if job.future.done():
+                continue
+            if job.deadline <= now:  # its 504 is sent; nobody reads this answer
+                job.future.cancel()
+                continue
+            if isinstance(answer, ApiError):
+                job.future.set_exception(answer)
+            else:
+                job.future.set_result(answer)
+
+    # --- the model run (an inference thread) -------------------------------------------------
+
+    def _infer_batch(self, jobs: list[Job]) -> list[Outcome | ApiError]:
+        pipeline = self.pipeline
+        assert pipeline is not None
+        try:
+            answers, timing = pipeline.run([job.query for job in jobs])
+        except Exception as error:  # onnxruntime failures
+            if len(jobs) > 1:  # find the request that fails: the others keep their answers
+                return [answer for job in jobs for answer in self._infer_batch([job])]
+            logger.exception("inference failed")
+            return [ApiError(500, "inference_failed", f"inference failed: {error}")]
+        return [
+            Outcome(
+                width=job.query.frame.width,
+                height=job.query.frame.height,
+                results=results,
+                text_cached=job.text_cached,
+                poses=[result.poses for result in results],
+                timing_ms={
+                    DECODE: job.timing_ms[DECODE],
+                    TEXT: job.timing_ms[TEXT],
+                    MODEL: timing[MODEL],
+                    POSTPROCESS: timing[POSTPROCESS],
+                },
+                attention=[result.attention for result in results],
+                batch_size=len(jobs),
+            )
+            for job, results in zip(jobs, answers, strict=True)
+        ]
 
     def describe(self) -> dict[str, Any]:
-        """What /v1/model adds to the card: measured latency, threads, cache counters."""
-        runtime = self.runtime
+        """What /v1/model adds to the card: measured latency, threads, provider, batching."""
+        pipeline = self.pipeline
+        settings = self.settings
         return {
             "measured_latency_ms": self.latency_ms,
             "startup_s": self.startup_s,
             "runtime": {
-                "intra_op_threads": runtime.intra_op_threads if runtime else None,
-                "max_concurrent_inferences": self.settings.max_concurrent_inferences,
-                "max_queued_requests": self.settings.max_queued_requests,
-                "presence_threshold": runtime.presence_threshold if runtime else None,
+                "intra_op_threads": pipeline.intra_op_threads if pipeline else None,
+                "execution_provider": pipeline.provider if pipeline else None,
+                "max_concurrent_inferences": settings.max_concurrent_inferences,
+                "max_queued_requests": settings.max_queued_requests,
+                "batch_window_ms": settings.batch_window_ms,
+                "max_batch_size": settings.max_batch_size,
+                "presence_threshold": pipeline.presence_threshold if pipeline else None,
             },
             "text_cache": self.cache.stats(),
         }

@@ -2,7 +2,8 @@
 
 Every limit has a documented default; e.g. ``MASKGRASP_MAX_BODY_BYTES=4000000``,
 ``MASKGRASP_API_KEY=secret``, ``MASKGRASP_CORS_ORIGINS='["http://localhost:3000"]'``,
-``MASKGRASP_WARM_PROMPTS='["the red mug", "a banana"]'``. ``python -m service --help`` lists
+``MASKGRASP_WARM_PROMPTS='["the red mug", "a banana"]'``, ``MASKGRASP_BATCH_WINDOW_MS=0`` (no
+dynamic batching), ``MASKGRASP_PROVIDERS=cuda`` (maskgrasp.sessions). ``python -m service --help`` lists
 the command-line overrides. Read by service.app.create_app.
 """
 
@@ -15,7 +16,7 @@ from pathlib import Path
 from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from maskgrasp.runtime import default_intra_op_threads
+from maskgrasp.sessions import default_intra_op_threads
 
 
 class Settings(BaseSettings):
@@ -29,6 +30,11 @@ class Settings(BaseSettings):
         ge=1,
         le=256,
         description="onnxruntime threads per session; default cpus // workers",
+    )
+    providers: str = Field(
+        default="",
+        description="onnxruntime execution providers in preference order, comma-separated "
+        "(cuda, tensorrt, openvino, ... or onnxruntime's names); CPU is always the fallback",
     )
     check_model_hashes: bool = Field(
         default=True, description="verify each file's sha256 at startup"
@@ -69,7 +75,13 @@ class Settings(BaseSettings):
     nms_iou: float = Field(default=0.3, gt=0.0, le=1.0)
     request_timeout_s: float = Field(default=30.0, gt=0.0, description="answer 504 after this long")
 
-    # Overload: inferences run at most this many at once; beyond the queue answer 503 at once.
+    # Dynamic batching: requests that arrive within the window share one image-encoder and
+    # one decoder run, up to max_batch_size requests. The window is only waited on while more
+    # admitted requests are on their way, so a lone request never waits; 0 turns batching off.
+    batch_window_ms: float = Field(default=5.0, ge=0.0, le=1000.0)
+    max_batch_size: int = Field(default=8, ge=1, le=256, description="requests per model run")
+
+    # Overload: model runs (batches) at most this many at once; beyond the queue answer 503 at once.
     # Eight waiting keeps an accepted request within ~9 model runs of its arrival (the load
     # target is p99 <= 15x the single-request p50) and still serves 8 concurrent clients.
     max_concurrent_inferences: int = Field(default=1, ge=1, le=64)

@@ -2,7 +2,7 @@
 
 Normalisation (strip, collapse whitespace, lowercase) matches the uncased tokenizer, so "The
 red mug " and "the  red mug" share one entry. Hits and misses are counted for /metrics and
-/v1/model. Used by service.engine; `python -m pytest tests/test_service_cache.py` exercises it.
+/v1/model. Used by service.engine (through maskgrasp.pipeline.GraspPipeline.text_embeddings); `python -m pytest tests/test_service_cache.py` exercises it.
 """
 
 from __future__ import annotations
@@ -19,6 +19,8 @@ def normalise_prompt(prompt: str) -> str:
 
 
 class TextEmbeddingCache:
+    key = staticmethod(normalise_prompt)  # what maskgrasp.pipeline looks prompts up by
+
     def __init__(self, capacity: int) -> None:
         self.capacity = capacity
         self._entries: OrderedDict[str, NDArray[np.float32]] = OrderedDict()

@@ -15,7 +15,7 @@ import numpy as np
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 
-from maskgrasp.runtime import PromptResult
+from maskgrasp.pipeline import PromptResult
 from service import pose
 from service.admission import ticket_of
 from service.engine import Engine, Outcome
@@ -87,8 +87,7 @@ def answer_json(
 def response_json(
     engine: Engine, outcome: Outcome, multi: bool, request: Request, total_ms: float
 ) -> dict[str, Any]:
-    runtime = engine.runtime
-    card = runtime.card if runtime else {}
+    pipeline = engine.pipeline
     answers = [
         answer_json(result, cached, poses)
         for result, cached, poses in zip(
@@ -98,12 +97,12 @@ def response_json(
     body: dict[str, Any] = {
         "request_id": request.scope.get("state", {}).get("request_id", ""),
         "model": {
-            "name": str(card.get("name", "")),
-            "version": str(card.get("version", "")),
-            "interim": bool(card.get("interim", False)),
+            "name": pipeline.card.name if pipeline else "",
+            "version": pipeline.card.version if pipeline else "",
+            "interim": pipeline.card.interim if pipeline else False,
         },
         "image": {"width": outcome.width, "height": outcome.height},
-        "presence_threshold": runtime.presence_threshold if runtime else 0.5,
+        "presence_threshold": pipeline.presence_threshold if pipeline else 0.5,
     }
     if multi:
         body["results"] = answers

@@ -47,11 +47,5 @@ async def readyz(request: Request) -> JSONResponse:
             status_code=503,
             headers={"Retry-After": "1"},
         )
-    card = engine.runtime.card
-    return JSONResponse(
-        {
-            "status": "ready",
-            "model": str(card.get("name", "")),
-            "version": str(card.get("version", "")),
-        }
-    )
+    card = engine.pipeline.card
+    return JSONResponse({"status": "ready", "model": card.name, "version": card.version})

@@ -1,7 +1,9 @@
 """``GET /v1/model``: the model card of the served folder plus what the service measured.
 
 The card is card.json as exported (docs/interfaces.md); `service` adds the warmup latency,
-startup time, thread settings and text-cache counters.
+startup time, thread settings, the active execution provider
+(`service.runtime.execution_provider`, from MASKGRASP_PROVIDERS with CPU fallback), the
+batching settings and text-cache counters.
 """
 
 from __future__ import annotations
@@ -32,4 +34,4 @@ async def model_info(request: Request) -> dict[str, Any]:
     engine = request.app.state.engine
     if not engine.ready:
         raise ApiError(503, "not_ready", engine.reason, {"Retry-After": "1"})
-    return {"card": engine.runtime.card, "service": engine.describe()}
+    return {"card": engine.pipeline.card.document, "service": engine.describe()}

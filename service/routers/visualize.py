@@ -108,12 +108,12 @@ async def visualize_grasps(
     with_attention = (
         attention or bool(query.attention) or _flag("attention", query.extras.get("attention"))
     )
-    runtime = engine.runtime
-    if with_attention and runtime is not None and "attention" not in runtime.decoder_output_names:
+    pipeline = engine.pipeline
+    if with_attention and pipeline is not None and "attention" not in pipeline.decoder_output_names:
         # Refused before the model runs: no point spending a slot on it.
         raise ApiError(422, "attention_unavailable", "this model does not output an attention map")
     outcome = await engine.run(query, started, ticket_of(request.scope))
-    input_size = runtime.input_size if runtime is not None else 0
+    input_size = pipeline.input_size if pipeline is not None else 0
     png = await run_in_threadpool(
         render, query, outcome, engine.settings, input_size, with_attention
     )
