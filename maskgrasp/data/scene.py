@@ -129,8 +129,10 @@ def _choose_categories(rng: np.random.Generator, split: str) -> list[str]:
     return [chosen[i] for i in order]
 
 
-def _instance_colours(rng: np.random.Generator, category: str) -> tuple[str, dict[str, tuple]]:
-    palette = BY_NAME[category].colours
+def _instance_colours(
+    rng: np.random.Generator, category: str, by_name: dict | None = None
+) -> tuple[str, dict[str, tuple]]:
+    palette = (by_name or BY_NAME)[category].colours
     main = str(rng.choice(palette))
     accent = str(rng.choice([name for name in COLOURS if name != main]))
     # Mostly brightness, little hue: a "grey" mug must still look grey.
