@@ -38,7 +38,15 @@ from maskgrasp.text import TextEncoder
 
 DEFAULT_RECIPE: dict[str, Any] = {
     "run": {"name": "maskgrasp", "out_dir": "runs/maskgrasp", "seed": 0, "device": "auto"},
-    "data": {"seed": 0, "split": "seen", "num_scenes": 100_000, "augment": True, "workers": 1},
+    "data": {
+        "seed": 0,
+        "split": "seen",
+        "num_scenes": 100_000,
+        "augment": True,
+        "workers": 1,
+        # Render each scene once and keep its item (tiny unaugmented recipes: configs/smoke.toml).
+        "cache_items": False,
+    },
     "model": {"name": "maskgrasp", "config": {}},
     "text": {"path": "", "max_tokens": 32, "embedding_cache": ""},
     "segmentation": {"steps": 300, "batch_size": 16, "lr": 1e-3, "weight_decay": 1e-4},
@@ -67,7 +75,9 @@ def _parse_value(text: str) -> Any:
 
 
 def load_recipe(path: str | Path | None, overrides: list[str] | None = None) -> dict[str, Any]:
-    """DEFAULT_RECIPE, updated by the TOML file, updated by `section.key=value` overrides."""
+    """DEFAULT_RECIPE, updated by the TOML file, updated by `section.key=value` overrides.
+
+    Unknown sections or keys raise ValueError (check_recipe_keys)."""
     recipe = copy.deepcopy(DEFAULT_RECIPE)
     if path:
         with open(path, "rb") as handle:
@@ -80,7 +90,24 @@ def load_recipe(path: str | Path | None, overrides: list[str] | None = None) -> 
         for section in sections:
             node = node.setdefault(section, {})
         node[leaf] = _parse_value(text.strip())
+    check_recipe_keys(recipe, DEFAULT_RECIPE)
     return recipe
+
+
+def check_recipe_keys(recipe: dict[str, Any], defaults: dict[str, Any], where: str = "") -> None:
+    """Every section and key must be one DEFAULT_RECIPE has: a misspelt key is an error, not a
+    silently ignored setting. A section whose default is an empty table (model.config) is free
+    here and checked by its owner (the model's config dataclass)."""
+    for key, value in recipe.items():
+        name = f"{where}{key}"
+        if key not in defaults:
+            known = ", ".join(sorted(defaults))
+            raise ValueError(f"unknown recipe key {name!r} (known here: {known})")
+        default = defaults[key]
+        if isinstance(default, dict) and default:
+            if not isinstance(value, dict):
+                raise ValueError(f"recipe key {name!r} must be a table")
+            check_recipe_keys(value, default, f"{name}.")
 
 
 # ------------------------------------------------------------------ state

@@ -51,7 +51,8 @@ class MaskGraspConfig:
     dropout: float = 0.0
     # Ablation switch: without segmentation features (F^seg, z^seg and L_cor disappear).
     use_segmentation: bool = True
-    # Extra fields a checkpoint may carry that this version does not know are kept here.
+    # Experimental settings a recipe names explicitly ([model.config.extra]); any other key
+    # this dataclass does not know is an error (from_dict), never kept silently.
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -63,11 +64,12 @@ class MaskGraspConfig:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> MaskGraspConfig:
+        """A config from a checkpoint, card or recipe dict; unknown keys are an error."""
         known = {f.name for f in dataclasses.fields(cls)}
-        kwargs = {k: v for k, v in values.items() if k in known}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"MaskGraspConfig has no fields {unknown}")
+        kwargs = dict(values)
         if "roi_grid" in kwargs:
             kwargs["roi_grid"] = tuple(kwargs["roi_grid"])
-        unknown = {k: v for k, v in values.items() if k not in known}
-        config = cls(**kwargs)
-        config.extra.update(unknown)
-        return config
+        return cls(**kwargs)

@@ -202,10 +202,13 @@ class MaskGrasp(nn.Module):
         text_tokens: torch.Tensor,
         text_mask: torch.Tensor,
     ) -> dict[str, torch.Tensor]:
-        """Encoder outputs + text tokens [B,K,D], mask [B,K] -> rects, scores, presence, map."""
+        """Encoder outputs + text tokens [B,K,D], mask [B,K] -> rects, scores, presence, map.
+
+        The attention map is computed in eval mode only (decode_with_extras), so a training-
+        mode decode returns the other three."""
         outputs = self.decode_with_extras(image_features, text_tokens, text_mask)
         keys = ("pred_rects", "pred_scores", "pred_presence", "pred_attention")
-        return {key: outputs[key] for key in keys}
+        return {key: outputs[key] for key in keys if key in outputs}
 
     def attention_map(self, rects: torch.Tensor, scores: torch.Tensor) -> torch.Tensor:
         """Score-weighted proposal footprint [B,Hf,Wf] in 0..1 (for visualisation)."""
