@@ -14,7 +14,8 @@ intra_op 2), it measures for each model:
 * trainable / frozen / total parameters (text encoder excluded), GFLOPs per 224 forward
   (FlopCounterMode: a multiply-add is 2 FLOPs), batch-1 median latency of the grasp network in
   PyTorch eager (inference_mode) and in onnxruntime (the exported folder's two graphs, or a
-  fresh export when the manifest gives none), after warm-up runs.
+  fresh export when the manifest gives none, run by maskgrasp.pipeline.GraspNetwork with the
+  service's session settings: spinning off), after warm-up runs.
 
 Sanity rows come with every table: a random grasp anywhere, a random grasp on the target's
 mask (oracle object), and the `shuffle_prompts` model with every prompt swapped for another.
@@ -132,7 +133,8 @@ def _median_ms(function: Any, runs: int, warmup: int) -> float:
 def measure_onnxruntime(
     model: Any, exported: Path | None, image: Any, tokens: Any, mask: Any, runs: int, warmup: int
 ) -> dict[str, Any]:
-    import onnxruntime as ort
+    from maskgrasp.pipeline import GraspNetwork
+    from maskgrasp.sessions import SessionSettings
 
     with tempfile.TemporaryDirectory(prefix="compare-onnx-") as scratch:
         if exported is not None and (exported / "grasp_decoder.onnx").is_file():
@@ -140,25 +142,17 @@ def measure_onnxruntime(
         else:
             folder, source = Path(scratch), "exported on the fly by bench.compare"
             _export_grasp_graphs(model, image, tokens, mask, folder)
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = THREADS
-        options.inter_op_num_threads = 1
-        providers = ["CPUExecutionProvider"]
-        encoder = ort.InferenceSession(
-            str(folder / "image_encoder.onnx"), options, providers=providers
+        # The pipeline's own graph runner and session factory, CPU, as the service sets it.
+        network = GraspNetwork(
+            folder / "image_encoder.onnx",
+            folder / "grasp_decoder.onnx",
+            SessionSettings(intra_op_threads=THREADS, providers=("cpu",)),
         )
-        decoder = ort.InferenceSession(
-            str(folder / "grasp_decoder.onnx"), options, providers=providers
-        )
-        feature_names = [output.name for output in encoder.get_outputs()]
         image_array, tokens_array = image.numpy(), tokens.numpy()
         mask_array = mask.numpy().astype(np.float32)
 
         def run() -> None:
-            features = encoder.run(None, {"image": image_array})
-            inputs = dict(zip(feature_names, features, strict=True))
-            inputs.update(text_tokens=tokens_array, text_mask=mask_array)
-            decoder.run(None, inputs)
+            network.run(image_array, [1], tokens_array, mask_array)
 
         return {"ms": _median_ms(run, runs, warmup), "source": source}
 
@@ -224,11 +218,12 @@ def score(
 
 
 def calibration_of(exported: Path | None) -> dict[str, float]:
-    card = exported / "card.json" if exported else None
-    if card is not None and card.is_file():
-        values = json.loads(card.read_text()).get("calibration") or {}
-        return {k: float(v) for k, v in values.items() if isinstance(v, (int, float))}
-    return {"presence_threshold": 0.5, "presence_temperature": 1.0}
+    """The exported card's calibration (maskgrasp.card), else an uncalibrated model's."""
+    from maskgrasp.card import Calibration, ModelCard
+
+    if exported is not None and (exported / "card.json").is_file():
+        return ModelCard.read(exported).calibration.to_dict()
+    return Calibration().to_dict()
 
 
 def training_budget(checkpoint: dict[str, Any]) -> dict[str, Any]:

@@ -3,14 +3,15 @@
 Fields follow docs/interfaces.md ("card.json"). Parameter counts are split by graph: a module
 belongs to the image encoder when it runs inside ``encode_image``, to the grasp decoder when it
 runs only inside ``decode``; this works for every model of the registry, baselines included.
-``sha256`` of every file lets the runtime refuse a truncated or swapped file.
+``sha256`` of every file lets the pipeline refuse a truncated or swapped file. The card's
+format version, calibration defaults, file table and validation are maskgrasp/card.py's (the
+typed ModelCard every reader uses); a card is validated by it before it is written.
 
 Used by export.pipeline; ``python -m export --help`` runs the whole export.
 """
 
 from __future__ import annotations
 
-import hashlib
 import platform
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -21,16 +22,12 @@ import torch
 from torch import nn
 
 from export.graphs import GraspModel, TextTransformer
+from maskgrasp.card import CARD_FORMAT, Calibration, ModelCard, file_table
 
 if TYPE_CHECKING:
     from export.pipeline import ExportOptions
 
-CARD_FORMAT = 1
-DEFAULT_CALIBRATION = {
-    "score_temperature": 1.0,
-    "presence_temperature": 1.0,
-    "presence_threshold": 0.5,
-}
+DEFAULT_CALIBRATION = Calibration().to_dict()
 DATA_NOTE = "Trained on procedurally generated scenes only; not validated on real images."
 
 
@@ -43,24 +40,6 @@ def training_data_note(provenance: dict[str, Any]) -> str:
     start = (recipe.get("train") or {}).get("init_from")
     origin = f"Fine-tuned from {start}" if start else "Trained"
     return f"{origin} on the imported folder {folder} (docs/own-data.md)."
-
-
-def sha256_of(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def file_table(folder: Path) -> dict[str, dict[str, Any]]:
-    """{relative path: {sha256, bytes}} for every file except card.json itself."""
-    table = {}
-    for path in sorted(folder.rglob("*")):
-        if path.is_file() and path.name != "card.json":
-            relative = path.relative_to(folder).as_posix()
-            table[relative] = {"sha256": sha256_of(path), "bytes": path.stat().st_size}
-    return table
 
 
 def _count(parameters: list[nn.Parameter]) -> dict[str, int]:
@@ -145,7 +124,7 @@ def build_card(
     calibration = {**DEFAULT_CALIBRATION, **(options.calibration or {})}
     text_report = parity_report["text_encoder"]
     shipped_text = "int8" if options.quantize_text == "int8" else "fp32"
-    return {
+    card = {
         "card_format": CARD_FORMAT,
         "name": options.name,
         "version": options.version,
@@ -190,3 +169,5 @@ def build_card(
         "training": {**options.provenance, "data": training_data_note(options.provenance)},
         "files": file_table(folder),
     }
+    ModelCard.from_dict(card)  # the reader's validation: never write a card it would refuse
+    return card

@@ -34,6 +34,7 @@ import onnxruntime as ort
 import torch
 
 from export.graphs import DECODER_OUTPUTS, GraspModel, TextTransformer
+from maskgrasp.sessions import SessionSettings, create_session
 
 TOLERANCE = 1e-4
 TIE_GAP = 1e-6
@@ -47,9 +48,8 @@ class ParityError(RuntimeError):
 
 
 def _session(path: Path) -> ort.InferenceSession:
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = 1
-    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    # The project's one session factory; parity is a CPU figure whatever MASKGRASP_PROVIDERS says.
+    return create_session(path, SessionSettings(intra_op_threads=1, providers=("cpu",)))
 
 
 def same_ranking(

@@ -112,6 +112,44 @@ class PromptResult:
     raw: RawRanking | None = None
 
 
+class GraspNetwork:
+    """The two grasp graphs: image encoder (batched over frames), grasp decoder (over rows)."""
+
+    def __init__(
+        self,
+        encoder_path: Path,
+        decoder_path: Path,
+        sessions: SessionSettings | None = None,
+    ) -> None:
+        self.image_encoder = _open(encoder_path, sessions)
+        self.grasp_decoder = _open(decoder_path, sessions)
+        self.feature_names = [value.name for value in self.image_encoder.get_outputs()]
+        self.output_names = [value.name for value in self.grasp_decoder.get_outputs()]
+
+    def run(
+        self,
+        images: FloatArray,
+        prompts_per_image: Sequence[int],
+        tokens: FloatArray,
+        mask: FloatArray,
+    ) -> dict[str, FloatArray]:
+        """images [B,3,S,S]; tokens [R,K,D] and mask [R,K] with R = sum(prompts_per_image)."""
+        features = self.image_encoder.run(self.feature_names, {"image": images})
+        counts = np.asarray(prompts_per_image)
+        repeated = [np.repeat(feature, counts, axis=0) for feature in features]  # [R,...]
+        inputs = dict(zip(self.feature_names, repeated, strict=True))
+        inputs["text_tokens"], inputs["text_mask"] = tokens, mask
+        values = self.grasp_decoder.run(self.output_names, inputs)
+        return dict(zip(self.output_names, values, strict=True))
+
+
+def _open(path: Path, sessions: SessionSettings | None) -> Any:
+    try:
+        return create_session(path, sessions)
+    except Exception as error:  # onnxruntime raises its own untyped errors
+        raise ModelFolderError(f"onnxruntime cannot load {path}: {error}") from error
+
+
 class GraspPipeline:
     """The three sessions of an exported folder, its tokenizer and card, and the stages."""
 
@@ -139,21 +177,22 @@ class GraspPipeline:
         )
         self.feature_names = list(card.feature_names)
         self.decoder_output_names = list(card.decoder_outputs)
-        self.image_encoder = self._session(card.graphs["image_encoder"])
-        self.grasp_decoder = self._session(card.graphs["grasp_decoder"])
-        self.text_encoder = self._session(card.graphs["text_encoder"])
+        self.network = GraspNetwork(
+            self.folder / card.graphs["image_encoder"],
+            self.folder / card.graphs["grasp_decoder"],
+            self.sessions,
+        )
+        self.image_encoder = self.network.image_encoder
+        self.grasp_decoder = self.network.grasp_decoder
+        self.text_encoder = _open(self.folder / card.graphs["text_encoder"], self.sessions)
         self.provider = active_provider(self.image_encoder)
         self._check_graph_names()
+        # Card order, which the graph's own order must match by name (checked above).
+        self.network.feature_names = self.feature_names
+        self.network.output_names = self.decoder_output_names
         self.tokenizer = Tokenizer.from_file(str(self.folder / card.tokenizer))
         self.tokenizer.no_padding()
         self.tokenizer.enable_truncation(max_length=card.max_tokens)
-
-    def _session(self, file_name: str) -> Any:
-        path = self.folder / file_name
-        try:
-            return create_session(path, self.sessions)
-        except Exception as error:  # onnxruntime raises its own untyped errors
-            raise ModelFolderError(f"onnxruntime cannot load {path}: {error}") from error
 
     def _check_graph_names(self) -> None:
         def names(values: Sequence[Any]) -> list[str]:
@@ -244,13 +283,8 @@ class GraspPipeline:
         self, images: FloatArray, prompts_per_image: Sequence[int], embeddings: list[FloatArray]
     ) -> dict[str, FloatArray]:
         """Image encoder on [B,3,S,S], features repeated per prompt, decoder on all rows."""
-        features = self.image_encoder.run(self.feature_names, {"image": images})
-        counts = np.asarray(prompts_per_image)
-        repeated = [np.repeat(feature, counts, axis=0) for feature in features]  # [R,...]
-        inputs = dict(zip(self.feature_names, repeated, strict=True))
-        inputs["text_tokens"], inputs["text_mask"] = self.pad_text(embeddings)
-        values = self.grasp_decoder.run(self.decoder_output_names, inputs)
-        return dict(zip(self.decoder_output_names, values, strict=True))
+        tokens, mask = self.pad_text(embeddings)
+        return self.network.run(images, prompts_per_image, tokens, mask)
 
     # --- postprocess ---------------------------------------------------------------------------
 
