@@ -112,6 +112,28 @@ def corners(grasps: ArrayLike) -> FloatArray:
     )
 
 
+def from_corners(points: ArrayLike) -> FloatArray:
+    """Rectangle corners (N, 4, 2) as (x, y), in :func:`corners`' order → our grasps (N, 5).
+
+    The inverse of :func:`corners`, and the reading of the Cornell grasp files (GR-ConvNet's
+    loader): the first edge 0→1 runs along the closing axis, so its length is the opening and
+    its direction the angle; the edge 1→2 is the jaw. The centre is the corners' mean.
+    """
+    array = np.asarray(points, dtype=np.float64)
+    if array.ndim == 2:
+        array = array[None]
+    if array.ndim != 3 or array.shape[1:] != (4, 2):
+        raise ValueError(f"corners must have shape (4, 2) or (N, 4, 2), got {array.shape}")
+    closing = array[:, 1] - array[:, 0]  # (N, 2)
+    jaw = array[:, 2] - array[:, 1]  # (N, 2)
+    centre = array.mean(axis=1)  # (N, 2)
+    # y points down: -dy is "up" as displayed, which makes the angle counter-clockwise.
+    angle = wrap_angle(np.arctan2(-closing[:, 1], closing[:, 0]))
+    return np.stack(
+        [centre[:, 0], centre[:, 1], np.hypot(*closing.T), np.hypot(*jaw.T), angle], axis=1
+    )
+
+
 def _polygon_area(points: list[tuple[float, float]]) -> float:
     area = 0.0
     for index in range(len(points)):
