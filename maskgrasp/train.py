@@ -9,12 +9,15 @@ CPU by default, CUDA when present, DistributedDataParallel under torchrun. The r
 encoder), `metrics.jsonl` and `text_cache.pt` (the prompts' frozen embeddings, so a machine
 without the text model can train with `text.embedding_cache`). Models that define
 `compute_losses(outputs, batch)` (the baselines) train with it and skip the segmentation stage.
+Fine-tuning on an imported folder: configs/finetune.toml (`train.init_from`, `data.path`),
+walked through in docs/own-data.md.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import datetime
 import json
 import math
 import os
@@ -32,6 +35,15 @@ from torch import nn
 from tqdm import tqdm
 
 from maskgrasp.data.stream import make_loader, to_device
+from maskgrasp.fastpath import (
+    CachedForward,
+    as_float32,
+    autocast,
+    coverage,
+    make_pool_loader,
+    prepare_pool,
+    uses_fast_path,
+)
 from maskgrasp.losses import LOSS_DEFAULTS, maskgrasp_losses, segmentation_loss
 from maskgrasp.model.registry import build_model, config_dict
 from maskgrasp.text import TextEncoder
@@ -46,6 +58,18 @@ DEFAULT_RECIPE: dict[str, Any] = {
         "workers": 1,
         # Render each scene once and keep its item (tiny unaugmented recipes: configs/smoke.toml).
         "cache_items": False,
+        # An imported Grasp-Anything-layout folder (docs/own-data.md) instead of generated scenes.
+        "path": "",
+        # The grasp stage's fast path (maskgrasp/fastpath.py, docs/training.md): "auto" = on for
+        # frozen-backbone MaskGrasp recipes on CPU. Its pool: scenes x views, where it is stored,
+        # how many processes render it, the cached features' dtype, the camera simulation.
+        "fast_path": "auto",
+        "pool_scenes": 50_000,
+        "views_per_scene": 2,
+        "pool_dir": "data/pools",
+        "pool_workers": 2,
+        "feature_dtype": "float16",
+        "camera": True,
     },
     "model": {"name": "maskgrasp", "config": {}},
     "text": {"path": "", "max_tokens": 32, "embedding_cache": ""},
@@ -60,6 +84,15 @@ DEFAULT_RECIPE: dict[str, Any] = {
         "log_every": 10,
         "checkpoint_every": 250,
         "resume": True,
+        # Start from these weights (a checkpoint, or an exported model folder: its checkpoint.pt,
+        # else read back from its ONNX graphs); the model is the checkpoint's, the optimiser new.
+        "init_from": "",
+        # Forward precision (bf16 = autocast, AMX on this CPU; losses stay fp32) and memory format.
+        "precision": "fp32",
+        "channels_last": False,
+        # BatchNorm keeps its statistics (eval mode) while the rest trains: read-back weights
+        # have them folded away (export/readback.py), and small fine-tuning batches are noisy.
+        "freeze_batchnorm": False,
     },
     "loss": dict(LOSS_DEFAULTS),
 }
@@ -211,24 +244,50 @@ def run_stage(
         step = int(state["step"])
     if step >= total:
         return
+    fast = stage == "grasp" and uses_fast_path(recipe, core, device)
+    channels_last = bool(train["channels_last"]) and stage == "grasp"
+    if channels_last:
+        core.to(memory_format=torch.channels_last)
+    pool = prepare_pool(recipe, core, text, rank, world) if fast else None
+    if pool is not None and rank == 0:
+        with (out_dir / "metrics.jsonl").open("a") as handle:
+            record = {"stage": "pool", "dir": str(pool.dir), **pool.setup, "time": time.time()}
+            handle.write(json.dumps(record) + "\n")
     trained: nn.Module = SegmentationForward(core) if stage == "segmentation" else core
+    if pool is not None:
+        trained = CachedForward(core, pool.feature_meta()["shapes"], channels_last)
     if world > 1:
         trained = nn.parallel.DistributedDataParallel(
             trained, device_ids=[device.index] if device.type == "cuda" else None
         )
     trained.train()
+    if train.get("freeze_batchnorm"):
+        for module in core.modules():
+            if isinstance(module, nn.modules.batchnorm._BatchNorm):
+                module.eval()
     input_size = int(core.config.input_size)
     batch_size = int(settings["batch_size"])
-    loader = make_loader(
-        recipe, input_size, batch_size, step, 7919 if stage == "segmentation" else 0, rank, world
+    loader = (
+        make_pool_loader(pool, recipe, batch_size, step, rank, world)
+        if pool is not None
+        else make_loader(
+            recipe,
+            input_size,
+            batch_size,
+            step,
+            7919 if stage == "segmentation" else 0,
+            rank,
+            world,
+        )
     )
+    precision = str(train["precision"]) if stage == "grasp" else "fp32"
     stride = int(getattr(core.config, "feature_stride", 4))
     size_reference = float(getattr(core.config, "size_reference", 16.0))
     log_path = out_dir / "metrics.jsonl"
     progress = tqdm(total=total, initial=step, desc=stage, disable=rank != 0, dynamic_ncols=True)
     window: dict[str, list[float]] = {}
-    started = time.perf_counter()
-    first_step = step
+    started = window_started = time.perf_counter()
+    first_step = window_first = step
     while step < total:
         batch = to_device(next(loader), device)
         lr = learning_rate(step, total, float(settings["lr"]), int(train["warmup_steps"]))
@@ -244,7 +303,13 @@ def run_stage(
             )
         else:
             tokens, mask = text.encode(batch["prompt"])
-            outputs = trained(batch["image"], tokens.to(device), mask.to(device))
+            with autocast(precision, device):
+                outputs = trained(
+                    batch["frozen" if pool is not None else "image"],
+                    tokens.to(device),
+                    mask.to(device),
+                )
+            outputs = as_float32(outputs)
             if hasattr(core, "compute_losses"):
                 losses = core.compute_losses(outputs, batch)
             else:
@@ -261,7 +326,10 @@ def run_stage(
         if step % int(train["log_every"]) == 0 or step == total:
             means = {key: sum(v) / len(v) for key, v in window.items()}
             window.clear()
-            seconds = (time.perf_counter() - started) / (step - first_step)
+            now = time.perf_counter()
+            seconds = (now - started) / (step - first_step)
+            window_seconds = (now - window_started) / (step - window_first)
+            window_started, window_first = now, step
             shown = {k: f"{means[k]:.3f}" for k in ("loss", *GRASP_LOSS_KEYS) if k in means}
             progress.set_postfix(shown, refresh=False)
             if rank == 0:
@@ -270,10 +338,14 @@ def run_stage(
                     "step": step,
                     "lr": lr,
                     "seconds_per_step": seconds,
+                    "window_seconds_per_step": window_seconds,
                     "gradient_norm": float(gradient_norm),
                     **means,
                     "time": time.time(),
                 }
+                if pool is not None:
+                    samples = step * batch_size * world
+                    record.update(coverage(pool, int(recipe["data"]["seed"]), samples))
                 with log_path.open("a") as handle:
                     handle.write(json.dumps(record) + "\n")
         if rank == 0 and (step % int(train["checkpoint_every"]) == 0 or step == total):
@@ -312,6 +384,21 @@ def select_device(name: str, local_rank: int) -> torch.device:
     return torch.device(name)
 
 
+def initial_weights(recipe: dict[str, Any]) -> dict[str, Any] | None:
+    """train.init_from's checkpoint, or None; its model name and config replace [model]'s."""
+    source = str(recipe["train"].get("init_from") or "")
+    if not source:
+        return None
+    from export.readback import load_weights
+
+    checkpoint = load_weights(source)
+    # [model.config] may still change training switches (freeze_backbone, ...) on top.
+    config = {**checkpoint["config"], **recipe["model"].get("config", {})}
+    recipe["model"] = {"name": checkpoint["model_name"], "config": config}
+    config["pretrained_backbone"] = False  # the checkpoint holds the backbone's weights
+    return checkpoint
+
+
 def train(recipe: dict[str, Any]) -> Path:
     """Run both stages; returns the path of the final small checkpoint (model.pt)."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
@@ -319,7 +406,10 @@ def train(recipe: dict[str, Any]) -> Path:
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
     device = select_device(str(recipe["run"]["device"]), local_rank)
     if world > 1:
-        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+        # Ranks wait for each other while the fast path's view pool is built (an hour or so).
+        dist.init_process_group(
+            "nccl" if device.type == "cuda" else "gloo", timeout=datetime.timedelta(hours=12)
+        )
     seed = int(recipe["run"]["seed"])
     torch.manual_seed(seed + rank)
     np.random.seed(seed + rank)
@@ -327,7 +417,12 @@ def train(recipe: dict[str, Any]) -> Path:
     out_dir = Path(recipe["run"]["out_dir"])
     out_dir.mkdir(parents=True, exist_ok=True)
 
+    initial = initial_weights(recipe)
     model: Any = build_model(recipe["model"]["name"], recipe["model"].get("config", {})).to(device)
+    if initial is not None:
+        model.load_state_dict(initial["state_dict"])
+        if rank == 0:
+            print(f"initialised from {recipe['train']['init_from']} (step {initial.get('step')})")
     text_settings = recipe["text"]
     text = TextEncoder(
         text_settings.get("path") or None,

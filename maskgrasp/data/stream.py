@@ -15,7 +15,7 @@ from typing import Any
 import torch
 from torch.utils.data import DataLoader, Sampler
 
-from maskgrasp.data.dataset import SyntheticSceneDataset, collate_samples
+from maskgrasp.data.dataset import GraspAnythingDataset, SyntheticSceneDataset, collate_samples
 
 
 class StepSampler(Sampler[int]):
@@ -30,9 +30,13 @@ class StepSampler(Sampler[int]):
         world: int,
         step: int,
         dataset: Any = None,
+        encode_epoch: bool = False,
     ):
         self.size, self.batch_size, self.seed, self.dataset = size, batch_size, seed, dataset
         self.rank, self.world, self.start_step = rank, world, step
+        # Yield epoch * size + index, so datasets in DataLoader workers (which never see
+        # set_epoch) can still draw per-epoch choices (maskgrasp.data.pool.PoolDataset).
+        self.encode_epoch = encode_epoch
 
     def __iter__(self) -> Iterator[int]:
         position = (self.start_step * self.world + self.rank) * self.batch_size
@@ -40,19 +44,23 @@ class StepSampler(Sampler[int]):
             for offset in range(self.batch_size):
                 index = position + offset
                 epoch, within = divmod(index, self.size)
-                generator = torch.Generator().manual_seed(self.seed * 100_003 + epoch)
                 # One permutation per epoch, recomputed lazily: cheap for the sizes used here.
                 if getattr(self, "_epoch", None) != epoch:
-                    self._epoch, self._order = epoch, torch.randperm(self.size, generator=generator)
+                    self._epoch, self._order = epoch, epoch_order(self.size, self.seed, epoch)
                     # Another prompt of each scene next epoch (effective with workers = 0,
                     # i.e. small scene sets; large runs never finish an epoch).
                     if self.dataset is not None and hasattr(self.dataset, "set_epoch"):
                         self.dataset.set_epoch(epoch)
-                yield int(self._order[within])
+                yield int(self._order[within]) + (epoch * self.size if self.encode_epoch else 0)
             position += self.world * self.batch_size
 
     def __len__(self) -> int:
         return sys.maxsize
+
+
+def epoch_order(size: int, seed: int, epoch: int) -> torch.Tensor:
+    """The permutation StepSampler walks in `epoch`."""
+    return torch.randperm(size, generator=torch.Generator().manual_seed(seed * 100_003 + epoch))
 
 
 class CachedItems(torch.utils.data.Dataset):
@@ -87,13 +95,20 @@ def make_loader(
     world: int,
 ) -> Iterator[dict[str, Any]]:
     data = recipe["data"]
-    dataset = SyntheticSceneDataset(
-        seed=int(data["seed"]),
-        num_scenes=int(data["num_scenes"]),
-        split=str(data["split"]),
-        input_size=input_size,
-        augment=bool(data["augment"]),
-    )
+    dataset: Any
+    if data.get("path"):
+        # An imported folder (python -m maskgrasp.data import, docs/own-data.md).
+        dataset = GraspAnythingDataset(
+            str(data["path"]), input_size, augment=bool(data["augment"]), seed=int(data["seed"])
+        )
+    else:
+        dataset = SyntheticSceneDataset(
+            seed=int(data["seed"]),
+            num_scenes=int(data["num_scenes"]),
+            split=str(data["split"]),
+            input_size=input_size,
+            augment=bool(data["augment"]),
+        )
     if data.get("cache_items", False):
         if bool(data["augment"]) or int(data["workers"]) > 0:
             raise ValueError("data.cache_items needs augment = false and workers = 0")
