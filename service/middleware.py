@@ -1,6 +1,8 @@
 """Pure-ASGI middleware run before routing: request id, metrics, API key, body-size limit, 500s.
 
-- Every response carries ``X-Request-ID``; the grasp answer repeats it as `request_id`.
+- Every response carries ``X-Request-ID``; the grasp answer repeats it as `request_id`. A
+  request that brings a well-formed X-Request-ID (a proxy's, e.g. Ray Serve's) keeps it, so one
+  id follows the request through every hop.
 - Requests are counted by route template (never the raw path, which a fuzzer could make
   unbounded), method and status; latency is observed; in-flight requests are a gauge.
 - With MASKGRASP_API_KEY set, a request needs ``Authorization: Bearer KEY`` or ``X-API-Key``
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import hmac
 import logging
+import re
 import time
 import uuid
 from typing import Any
@@ -32,6 +35,7 @@ from service.metrics import ServiceMetrics
 from service.settings import Settings
 
 HEALTH_PATHS = {"/healthz", "/readyz"}
+REQUEST_ID = re.compile(r"[A-Za-z0-9._:-]{1,128}")
 PAGE_PATHS = {"/"}
 PAGE_PREFIX = "/static/"
 
@@ -81,7 +85,8 @@ class ServiceMiddleware:
             await self.app(scope, receive, send)
             return
         started = time.perf_counter()
-        request_id = uuid.uuid4().hex
+        given_id = _header(scope, b"x-request-id")
+        request_id = given_id if given_id and REQUEST_ID.fullmatch(given_id) else uuid.uuid4().hex
         scope.setdefault("state", {})["request_id"] = request_id
         scope["state"]["started"] = started
         status_holder = {"status": 500, "started": False}
