@@ -3,6 +3,8 @@
 One command, a server it starts itself and every figure the targets ask for:
 
     python -m bench.load --spawn --direct-model models/default          # sweep + multi-prompt
+    python -m bench.load --spawn --direct-model models/default --prompts cached \
+        --concurrency 1,8 --multi-prompt '' --batching-off-baseline      # the serving goals
     python -m bench.load --spawn --overload --concurrency 160           # load shedding
     python -m bench.load --url http://127.0.0.1:8000 --rate 5 --duration 20   # open loop
 
@@ -10,8 +12,12 @@ Modes: a closed-loop concurrency sweep (default 1,2,4,8,16) with cached (one rep
 and/or unique prompts; a multi-prompt run (1,2,4,8 prompts per request, concurrency 1) giving
 the cost of each extra prompt; an open-loop fixed-rate run (`--rate R --duration S`); and an
 overload burst (`--overload`). Warm-up requests are never counted. `--direct-model DIR` also
-times the raw ONNX graphs and the text stage, after the server has stopped, and prints the
-figures the targets ask for side by side.
+times the model through maskgrasp.pipeline as the service sets it up (batch-1 image encoder +
+grasp decoder, default threads, spinning off), before the server starts and after it stops,
+and prints the figures the targets ask for: serving efficiency = requests/s at concurrency 8
+(cached prompt, 640×480 JPEG) × that model time (goal ≥ 0.9), and overhead = client p50 at
+concurrency 1 − model time (goal ≤ 4 ms). `--batching-off-baseline` reruns the load with
+MASKGRASP_BATCH_WINDOW_MS=0 and prints batching-on / batching-off p50 at concurrency 1.
 Writes load.json, load.md and load.png to `--out` (default results/load/).
 
 The overload burst sends each request on its own connection with a minimal HTTP/1.1 client
@@ -262,48 +268,97 @@ async def run_overload(
     return summary
 
 
-def direct_model_times(model_dir: Path, repeats: int = 30) -> dict[str, float]:
-    """Median onnxruntime run of image_encoder + grasp_decoder (batch 1) at the service's
-    default thread count, and the text stage through maskgrasp.runtime: a new prompt (tokenize
-    + text encoder + pad) and a cached one (the service's embedding cache + pad)."""
-    from maskgrasp.runtime import GraspRuntime
+def direct_model_times(model_dir: Path, repeats: int = 30) -> dict[str, Any]:
+    """The shipped model timed outside the service through maskgrasp.pipeline, as the service
+    sets it up (default threads, spinning off): batch-1 image encoder + grasp decoder on the
+    640×480 test JPEG's frame, its decode + letterbox, and the text stage: a new prompt
+    (tokenize + text encoder + pad) and a cached one (the service's embedding cache + pad).
+    `model_samples_ms` keeps every model run, so runs before and after the load can be pooled."""
+    from maskgrasp.pipeline import GraspPipeline
+    from maskgrasp.sessions import SessionSettings
     from service.settings import Settings
-    from service.text_cache import TextEmbeddingCache, normalise_prompt
+    from service.text_cache import TextEmbeddingCache
 
-    threads = Settings.model_validate({}).resolved_intra_op_threads()  # env applies too
-    runtime = GraspRuntime(model_dir, intra_op_threads=threads)
-    model_input, _ = runtime.preprocess(Image.open(io.BytesIO(make_test_image())))
-    tokens, mask = runtime.pad_text(runtime.encode_text([CACHED_PROMPT]))
-    prompt_numbers = iter(range(10**9))
+    settings = Settings.model_validate({})  # env applies too
+    threads = settings.resolved_intra_op_threads()
+    pipeline = GraspPipeline(model_dir, SessionSettings(intra_op_threads=threads))
+    jpeg = make_test_image()
+    frame = pipeline.frame_from_bytes(jpeg)
     cache = TextEmbeddingCache(16)
-    cache.put(normalise_prompt(CACHED_PROMPT), runtime.encode_text([CACHED_PROMPT])[0])
+    embeddings, _ = pipeline.text_embeddings([CACHED_PROMPT], cache)
+    images = frame.model_input[None]  # [1,3,S,S]
+    prompt_numbers = iter(range(10**9))
 
     def cached_text() -> None:
-        embedding = cache.get(normalise_prompt(CACHED_PROMPT))
-        assert embedding is not None
-        runtime.pad_text([embedding])
+        found, cached = pipeline.text_embeddings([CACHED_PROMPT], cache)
+        assert cached == [True]
+        pipeline.pad_text(found)
 
+    def new_text() -> None:
+        found, _ = pipeline.text_embeddings([unique_prompt(next(prompt_numbers), 7)])
+        pipeline.pad_text(found)
+
+    samples = sample_ms(lambda: pipeline.grasp_network(images, [1], embeddings), repeats)
     return {
         "intra_op_threads": float(threads),
-        "model_ms": median_ms(
-            lambda: runtime.run_grasp_network(model_input, tokens, mask), repeats
-        ),
-        "text_uncached_ms": median_ms(
-            lambda: runtime.pad_text(runtime.encode_text([unique_prompt(next(prompt_numbers), 7)])),
-            repeats,
-        ),
+        "provider": pipeline.provider,
+        "model_ms": statistics.median(samples),
+        "model_samples_ms": samples,
+        "decode_ms": median_ms(lambda: pipeline.frame_from_bytes(jpeg), repeats),
+        "text_uncached_ms": median_ms(new_text, repeats),
         "text_cached_ms": median_ms(cached_text, repeats),
     }
 
 
-def median_ms(function: Callable[[], Any], repeats: int) -> float:
+def sample_ms(function: Callable[[], Any], repeats: int) -> list[float]:
     function()
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
         function()
         times.append((time.perf_counter() - start) * 1000)
-    return statistics.median(times)
+    return times
+
+
+def median_ms(function: Callable[[], Any], repeats: int) -> float:
+    return statistics.median(sample_ms(function, repeats))
+
+
+def level_of(report: dict[str, Any], concurrency: int) -> dict[str, Any] | None:
+    """The closed-loop cached-prompt level at `concurrency`, if the sweep ran it."""
+    return next(
+        (
+            level
+            for level in report["levels"]
+            if level.get("mode") == "closed"
+            and level.get("prompts") == "cached"
+            and level.get("concurrency") == concurrency
+        ),
+        None,
+    )
+
+
+def serving_figures(report: dict[str, Any]) -> dict[str, float]:
+    """Serving efficiency (req/s at c=8 × batch-1 model time) and overhead (c=1 p50 − model)."""
+    model_ms = report["direct_model"]["model_ms"]
+    figures: dict[str, float] = {}
+    single, eight = level_of(report, 1), level_of(report, 8)
+    if single and single["p50_ms"]:
+        figures["client_p50_over_model"] = single["p50_ms"] / model_ms
+        figures["overhead_ms_c1"] = single["p50_ms"] - model_ms
+    if eight and eight["throughput_rps"]:
+        figures["serving_efficiency_c8"] = eight["throughput_rps"] * model_ms / 1000.0
+    baseline = report.get("batching_off")
+    if baseline and single and single["p50_ms"]:
+        off = level_of(baseline, 1)
+        if off and off["p50_ms"]:
+            figures["c1_p50_batching_on_over_off"] = single["p50_ms"] / off["p50_ms"]
+        off_eight = level_of(baseline, 8)
+        if off_eight and off_eight["throughput_rps"]:
+            figures["serving_efficiency_c8_batching_off"] = (
+                off_eight["throughput_rps"] * model_ms / 1000.0
+            )
+    return figures
 
 
 def free_port() -> int:
@@ -401,38 +456,56 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--top-k", type=int, default=5)
     parser.add_argument("--timeout", type=float, default=60.0)
     parser.add_argument(
-        "--direct-model", type=Path, help="also time the raw ONNX graphs + text stage"
+        "--direct-model",
+        type=Path,
+        help="also time the model through maskgrasp.pipeline (before and after the load) and "
+        "print serving efficiency and overhead",
+    )
+    parser.add_argument(
+        "--batching-off-baseline",
+        action="store_true",
+        help="with --spawn: rerun the load on a server with MASKGRASP_BATCH_WINDOW_MS=0",
     )
     parser.add_argument("--out", type=Path, default=Path("results/load"))
     args = parser.parse_args(argv)
     if not args.url and not args.spawn:
         parser.error("give --url or --spawn")
+    if args.batching_off_baseline and not args.spawn:
+        parser.error("--batching-off-baseline needs --spawn")
     return args
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = parse_args(argv)
-    process, url = spawn_server(args.env) if args.spawn else (None, args.url)
+def served(args: argparse.Namespace, env: list[str]) -> dict[str, Any]:
+    """One load run against a server (spawned with `env` when --spawn)."""
+    process, url = spawn_server(env) if args.spawn else (None, args.url)
     try:
-        report = asyncio.run(run(args, url))
+        return asyncio.run(run(args, url))
     finally:
         if process is not None:
             process.terminate()
             process.wait(timeout=30)
-    if args.direct_model:
-        report["direct_model"] = direct_model_times(args.direct_model)
-        print(f"direct model: {report['direct_model']}")
-        single = next(
-            (
-                lv
-                for lv in report["levels"]
-                if lv.get("concurrency") == 1 and lv.get("prompts") == "cached"
-            ),
-            None,
-        )
-        if single and single["p50_ms"]:
-            ratio = single["p50_ms"] / report["direct_model"]["model_ms"]
-            report["ratios"] = {"client_p50_over_model": ratio}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    before = direct_model_times(args.direct_model) if args.direct_model else None
+    report = served(args, args.env)
+    if args.batching_off_baseline:
+        print("baseline: the same load with MASKGRASP_BATCH_WINDOW_MS=0 (batching off)")
+        report["batching_off"] = served(args, [*args.env, "MASKGRASP_BATCH_WINDOW_MS=0"])
+    if args.direct_model and before is not None:
+        # Timed before the server started and after it stopped: the machine's load may drift.
+        after = direct_model_times(args.direct_model)
+        pooled = before["model_samples_ms"] + after["model_samples_ms"]
+        report["direct_model"] = {
+            **after,
+            "model_ms": statistics.median(pooled),
+            "model_ms_before_after": [before["model_ms"], after["model_ms"]],
+            "model_samples_ms": pooled,
+        }
+        shown = {k: v for k, v in report["direct_model"].items() if k != "model_samples_ms"}
+        print(f"direct model: {shown}")
+        report["ratios"] = serving_figures(report)
         print_summary(report)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "load.json").write_text(json.dumps(report, indent=2))

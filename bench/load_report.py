@@ -9,7 +9,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-STAGES = ("decode", "text", "model", "postprocess", "total")
+from maskgrasp.pipeline import STAGES as PIPELINE_STAGES
+
+STAGES = (*PIPELINE_STAGES, "total")
 
 
 def fmt(value: float | None) -> str:
@@ -39,16 +41,34 @@ def print_summary(report: dict[str, Any]) -> None:
                 f"errors {level['errors_by_status'] or 'none'}"
             )
     print(
-        f"  raw model (image encoder + grasp decoder, {direct['intra_op_threads']:.0f} threads): "
-        f"{direct['model_ms']:.2f} ms"
+        f"  model (image encoder + grasp decoder, batch 1, {direct['intra_op_threads']:.0f} "
+        f"threads, spinning off, {direct.get('provider', 'CPUExecutionProvider')}): "
+        f"{direct['model_ms']:.2f} ms (before / after the load: "
+        f"{' / '.join(fmt(value) for value in direct.get('model_ms_before_after', []))} ms); "
+        f"decode + letterbox of the 640x480 JPEG {direct.get('decode_ms', float('nan')):.2f} ms"
     )
     print(
         f"  text stage: cached {direct['text_cached_ms']:.4f} ms (≤ 0.1), "
         f"new prompt {direct['text_uncached_ms']:.2f} ms (≤ 3)"
     )
-    ratio = report.get("ratios", {}).get("client_p50_over_model")
-    shown = "-" if ratio is None else f"{ratio:.2f}"
-    print(f"  client p50 (cached, c=1) / model time = {shown} (≤ 1.5)")
+    ratios = report.get("ratios", {})
+
+    def shown(key: str, digits: int = 2) -> str:
+        value = ratios.get(key)
+        return "-" if value is None else f"{value:.{digits}f}"
+
+    print(f"  client p50 (cached, c=1) / model time = {shown('client_p50_over_model')} (≤ 1.5)")
+    print(
+        f"  serving efficiency (req/s at c=8 × model time) = {shown('serving_efficiency_c8')}"
+        " (≥ 0.9)"
+    )
+    print(f"  overhead (client p50 at c=1 − model time) = {shown('overhead_ms_c1', 1)} ms (≤ 4)")
+    if "c1_p50_batching_on_over_off" in ratios:
+        print(
+            "  c=1 p50 batching on / off = "
+            f"{shown('c1_p50_batching_on_over_off', 3)} (≤ 1.10); efficiency with batching off "
+            f"{shown('serving_efficiency_c8_batching_off')}"
+        )
 
 
 def write_markdown(report: dict[str, Any], path: Path) -> None:
