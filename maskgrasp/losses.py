@@ -120,6 +120,8 @@ def proposal_loss(
     size_reference: float,
     sigma_cells: float = 1.0,
     focal_gamma: float = 2.0,
+    regression_radius_cells: float = 1.0,
+    scale_aware: bool = False,
 ) -> dict[str, torch.Tensor]:
     """Dense graspability + regression against every grasp of every object in the scene."""
     batch, _, height, width = pred_dense.shape
@@ -137,7 +139,7 @@ def proposal_loss(
     probability = torch.sigmoid(logits)
     focal = F.binary_cross_entropy_with_logits(logits, heat, reduction="none")
     focal = focal * (probability - heat).abs().pow(focal_gamma)
-    regressed = heat > math.exp(-0.5)  # within one cell of a grasp centre
+    regressed = nearest_squared < regression_radius_cells**2  # within the radius of a centre
     normaliser = regressed.sum().clamp(min=1).to(focal.dtype)
     loss_heat = focal.sum() / normaliser
 
@@ -145,7 +147,26 @@ def proposal_loss(
     targets = _rect_regression_targets(gt_nearest, centres[None], stride, size_reference)
     channels = [OFFSET_X, OFFSET_Y, LOG_W, LOG_H, SIN_2T, COS_2T]
     predicted = pred_dense[:, channels].flatten(2).transpose(1, 2)  # [B,HW,6]
-    regression = F.smooth_l1_loss(predicted, targets, reduction="none").sum(-1)  # [B,HW]
+    if scale_aware:
+        error = (predicted[..., :2] - targets[..., :2]) * stride  # [B,HW,2] pixels
+        angle = gt_nearest[..., 4]
+        along_w = (
+            error[..., 0] * torch.cos(angle) - error[..., 1] * torch.sin(angle)
+        ) / gt_nearest[..., 2].clamp(min=1.0)
+        along_h = (
+            error[..., 0] * torch.sin(angle) + error[..., 1] * torch.cos(angle)
+        ) / gt_nearest[..., 3].clamp(min=1.0)
+        relative = torch.stack([along_w, along_h], -1)
+        offset = (
+            F.smooth_l1_loss(relative, torch.zeros_like(relative), reduction="none", beta=0.1).sum(
+                -1
+            )
+            * 4.0
+        )
+        rest = F.smooth_l1_loss(predicted[..., 2:], targets[..., 2:], reduction="none").sum(-1)
+        regression = offset + rest
+    else:
+        regression = F.smooth_l1_loss(predicted, targets, reduction="none").sum(-1)  # [B,HW]
     loss_regression = (regression * regressed).sum() / normaliser
     return {"loss": loss_heat + loss_regression, "heat": loss_heat, "box": loss_regression}
 
@@ -282,6 +303,17 @@ def instance_ids_at(
     return torch.where(inside.any(1), ids, torch.full_like(ids, -1))
 
 
+def instance_ids_from_map(points: torch.Tensor, gt_instance_ids: torch.Tensor) -> torch.Tensor:
+    """instance_ids_at for an id map [B,S,S] (255 = background), as the training pool stores
+    the masks: the same pixel lookup, [B,M] long, -1 = background."""
+    size = gt_instance_ids.shape[-1]
+    columns = points[..., 0].long().clamp(0, size - 1)
+    rows = points[..., 1].long().clamp(0, size - 1)
+    flat = gt_instance_ids.flatten(1).long()  # [B,S*S]
+    ids = torch.gather(flat, 1, rows * size + columns)  # [B,M]
+    return torch.where(ids == 255, torch.full_like(ids, -1), ids)
+
+
 def same_object_pairs(instance_ids: torch.Tensor) -> torch.Tensor:
     """[B,M] instance ids -> [B,M,M] True where two proposals sit on the same object."""
     same = instance_ids[:, :, None] == instance_ids[:, None, :]
@@ -351,10 +383,13 @@ def maskgrasp_losses(
     if "z_seg" in outputs and correspondence_weight > 0:
         excluded = None
         if w["correspondence_exclude_same_object"]:
-            ids = instance_ids_at(
-                outputs["pred_rects"][..., :2].detach(),
-                batch["gt_instance_masks"],
-                batch["gt_instance_masks_valid"],
+            points = outputs["pred_rects"][..., :2].detach()
+            ids = (
+                instance_ids_from_map(points, batch["gt_instance_ids"])
+                if "gt_instance_ids" in batch
+                else instance_ids_at(
+                    points, batch["gt_instance_masks"], batch["gt_instance_masks_valid"]
+                )
             )
             excluded = same_object_pairs(ids)
         correspondence = correspondence_loss(

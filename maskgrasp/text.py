@@ -113,8 +113,15 @@ class TextEncoder:
         assert self._dim is not None
         return self._dim
 
-    def save_cache(self, path: str | Path) -> None:
-        torch.save(dict(self._cache), path)
+    def save_cache(self, path: str | Path, only: list[str] | None = None) -> None:
+        stored = self._cache if only is None else {p: self._cache[p] for p in only}
+        torch.save(dict(stored), path)
+
+    def load_cache(self, path: str | Path) -> None:
+        self._cache.update(torch.load(path, map_location="cpu", weights_only=True))
+
+    def has(self, prompt: str) -> bool:
+        return prompt in self._cache
 
     def describe(self) -> dict[str, Any]:
         """What a checkpoint stores about the text encoder (never its weights)."""

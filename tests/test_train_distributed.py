@@ -14,6 +14,7 @@ def test_torchrun_two_processes_train_and_write_one_checkpoint(tmp_path: Path) -
         sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
         "-m", "maskgrasp.train", "--config", "configs/smoke.toml",
         "train.steps=4", "segmentation.steps=2", "train.log_every=2", f"run.out_dir={out_dir}",
+        f"data.pool_dir={tmp_path / 'pools'}",
     ]  # fmt: skip
     completed = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=600)
     assert completed.returncode == 0, completed.stderr[-3000:]

@@ -177,6 +177,7 @@ def make_item(
         "gt_target_mask": torch.from_numpy(np.ascontiguousarray(binary[-1])),
         "sample_id": raw.sample_id,
         "category": raw.category,
+        "flipped": flip,
     }
 
 

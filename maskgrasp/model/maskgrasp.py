@@ -16,7 +16,7 @@ as two ONNX graphs (docs/interfaces.md). Shapes for every tensor: docs/architect
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import torch
 from torch import nn
@@ -37,6 +37,13 @@ from maskgrasp.model.scoring_head import ScoringHead
 from maskgrasp.model.segmentation_head import SegmentationHead
 
 Stage = Literal["segmentation", "grasp"]
+
+
+class FrozenFeatures(NamedTuple):
+    """The grasp stage's fixed inputs: backbone taps at strides 4/8/16/32 and F^seg."""
+
+    taps: list[torch.Tensor]  # [B,24,S/4,S/4], [B,32,S/8,S/8], [B,96,S/16,S/16], [B,320,S/32,S/32]
+    segmentation: torch.Tensor | None  # F^seg [B,Cs,S/8,S/8]
 GEOMETRY_FEATURES = 7  # x/S, y/S, log w, log h, sin 2a, cos 2a, proposal probability
 
 
@@ -108,9 +115,22 @@ class MaskGrasp(nn.Module):
         _, foreground, embeddings = self.segmentation_head(self.backbone(image))
         return {"pred_foreground": foreground, "pred_instance_embedding": embeddings}
 
-    def encode_image_with_extras(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
-        config = self.config
+    def frozen_features(self, image: torch.Tensor) -> FrozenFeatures:
+        """What the grasp stage never trains: the backbone taps and F^seg (None without it).
+
+        The training fast path (maskgrasp/data/pool.py) caches exactly this per view.
+        """
         taps = self.backbone(image)
+        if self.segmentation_head is None:
+            return FrozenFeatures(taps, None)
+        return FrozenFeatures(taps, self.segmentation_head.features(taps))
+
+    def encode_image_with_extras(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
+        return self.encode_frozen_features(self.frozen_features(image))
+
+    def encode_frozen_features(self, frozen: FrozenFeatures) -> dict[str, torch.Tensor]:
+        config = self.config
+        taps = frozen.taps
         proposal_features, dense = self.proposal_head(taps)  # [B,Cp,Hf,Wf], [B,7,Hf,Wf]
         dense_rects = decode_dense_rects(dense, config.feature_stride, config.size_reference)
         cells, proposal_logits = select_proposals(dense[:, GRASPABILITY], config.num_proposals)
@@ -145,8 +165,13 @@ class MaskGrasp(nn.Module):
             "proposal_cells": cells,
             "pred_dense": dense,
         }
-        if self.segmentation_head is not None and self.segmentation_projection is not None:
-            segmentation_features, foreground, embeddings = self.segmentation_head(taps)
+        if (
+            self.segmentation_head is not None
+            and self.segmentation_projection is not None
+            and frozen.segmentation is not None
+        ):
+            segmentation_features = frozen.segmentation
+            foreground, embeddings = self.segmentation_head.predict(segmentation_features)
             segmentation_sampled = sample_rectangles(
                 segmentation_features,
                 rects,
@@ -228,7 +253,13 @@ class MaskGrasp(nn.Module):
         self, image: torch.Tensor, text_tokens: torch.Tensor, text_mask: torch.Tensor
     ) -> dict[str, torch.Tensor]:
         """decode(encode_image(image)) plus the training extras (dense maps, z^vis, z^seg)."""
-        image_features = self.encode_image_with_extras(image)
+        return self.forward_frozen(self.frozen_features(image), text_tokens, text_mask)
+
+    def forward_frozen(
+        self, frozen: FrozenFeatures, text_tokens: torch.Tensor, text_mask: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        """forward() from precomputed frozen features (the training fast path)."""
+        image_features = self.encode_frozen_features(frozen)
         outputs = self.decode_with_extras(image_features, text_tokens, text_mask)
         for key in ("pred_dense", "proposal_logits", "proposal_cells"):
             outputs[key] = image_features[key]

@@ -24,9 +24,15 @@ class SegmentationHead(nn.Module):
         self.foreground = nn.Conv2d(config.segmentation_channels, 1, 1)
         self.embedding = nn.Conv2d(config.segmentation_channels, config.instance_embedding_dim, 1)
 
-    def forward(self, taps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def features(self, taps: list[torch.Tensor]) -> torch.Tensor:
         _, c8, c16, c32 = taps
-        features = self.neck(c8, c16, c32)  # F^seg [B,Cs,S/8,S/8]
-        foreground_logits = self.foreground(features).squeeze(1)  # [B,S/8,S/8]
-        embeddings = self.embedding(features)  # [B,E,S/8,S/8]
+        return self.neck(c8, c16, c32)  # F^seg [B,Cs,S/8,S/8]
+
+    def predict(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """F^seg -> foreground logits [B,S/8,S/8] and instance embeddings [B,E,S/8,S/8]."""
+        return self.foreground(features).squeeze(1), self.embedding(features)
+
+    def forward(self, taps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        features = self.features(taps)
+        foreground_logits, embeddings = self.predict(features)
         return features, foreground_logits, embeddings

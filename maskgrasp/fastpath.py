@@ -1,0 +1,167 @@
+"""The grasp stage's fast path: frozen features from the view pool, bf16 and channels-last.
+
+`maskgrasp.train` uses it by default (`data.fast_path = "auto"`) for MaskGrasp recipes whose
+backbone is frozen, on CPU: the pool of pre-rendered views and their cached frozen features
+(maskgrasp.data.pool) is built before the grasp stage, by several processes, once per
+(view recipe, frozen weights, dtype), and the step runs only the learnable part
+(`MaskGrasp.forward_frozen`). It is off for the baselines (they train their whole network),
+for imported folders (`data.path`), for the segmentation stage (its head learns) and, under
+"auto", on CUDA, where the backbone costs little and the view pool's disk traffic would be the
+bottleneck; `data.fast_path = true` forces it on there. docs/training.md has the figures.
+
+    python -m bench.train_speed --steps 20 --json results/train_speed.json
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import torch
+from torch import nn
+from torch.utils.data import DataLoader
+
+from maskgrasp.data.augment import CameraSimulation
+from maskgrasp.data.dataset import Augmentation
+from maskgrasp.data.pool import (
+    PoolDataset,
+    ViewPool,
+    collate_pool,
+    feature_key,
+    split_frozen,
+)
+from maskgrasp.data.stream import StepSampler, epoch_order
+from maskgrasp.data.views import ViewRecipe
+from maskgrasp.text import TextEncoder
+
+
+def uses_fast_path(recipe: dict[str, Any], core: Any, device: torch.device) -> bool:
+    setting = recipe["data"]["fast_path"]
+    config = getattr(core, "config", None)
+    eligible = (
+        hasattr(core, "forward_frozen")
+        and not hasattr(core, "compute_losses")
+        and bool(getattr(config, "freeze_backbone", False))
+        and not recipe["data"].get("path")
+    )
+    if setting == "auto":
+        return eligible and device.type == "cpu"
+    if setting and not eligible:
+        raise ValueError("data.fast_path needs a MaskGrasp model with a frozen backbone")
+    return bool(setting)
+
+
+def view_recipe(recipe: dict[str, Any], input_size: int) -> ViewRecipe:
+    data = recipe["data"]
+    augment = bool(data["augment"])
+    return ViewRecipe(
+        seed=int(data["seed"]),
+        split=str(data["split"]),
+        num_scenes=int(data["pool_scenes"]),
+        views_per_scene=int(data["views_per_scene"]),
+        input_size=input_size,
+        augmentation=Augmentation(enabled=augment),
+        camera=CameraSimulation(enabled=augment and bool(data["camera"])),
+    )
+
+
+class CachedForward(nn.Module):
+    """MaskGrasp.forward_frozen as a module of its own, so DDP synchronises its gradients."""
+
+    def __init__(self, model: nn.Module, shapes: list[tuple[int, ...]], channels_last: bool):
+        super().__init__()
+        self.model: Any = model
+        self.shapes, self.channels_last = shapes, channels_last
+
+    def forward(
+        self, frozen: torch.Tensor, text_tokens: torch.Tensor, text_mask: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        features = split_frozen(frozen, self.shapes, self.channels_last)
+        result: dict[str, torch.Tensor] = self.model.forward_frozen(
+            features, text_tokens, text_mask
+        )
+        return result
+
+
+def prepare_pool(
+    recipe: dict[str, Any], core: Any, text: TextEncoder, rank: int, world: int
+) -> ViewPool:
+    """Build (or finish building) this run's pool, then warm the text cache with its prompts."""
+    data = recipe["data"]
+    dtype = str(data["feature_dtype"])
+    pool = ViewPool(
+        data["pool_dir"], view_recipe(recipe, int(core.config.input_size)), feature_key(core, dtype)
+    )
+    started = time.perf_counter()
+    built = {"views": 0.0}
+    if not pool.complete():
+        was_training = core.training
+        core.eval()
+        if world > 1:  # each rank renders its share of the chunks, then all wait for the rest
+            chunks = [c for c in pool.chunks() if c % world == rank]
+            built = pool.build(core, int(data["pool_workers"]), dtype, chunks=chunks)
+            torch.distributed.barrier()
+        else:
+            built = pool.build(core, int(data["pool_workers"]), dtype)
+        core.train(was_training)
+    cache = pool.dir / f"text_{text.name}_{text.max_tokens}.pt"
+    if cache.is_file():
+        text.load_cache(cache)
+    texts = pool.texts()
+    missing = [t for t in texts if not text.has(t)]
+    for start in range(0, len(missing), 256):
+        text.embed_prompts(missing[start : start + 256])
+    if missing and rank == 0:
+        text.save_cache(cache, only=texts)
+    pool.setup = {
+        "views_built": int(built["views"]),
+        "setup_seconds": time.perf_counter() - started,
+        "prompts_embedded": len(missing),
+    }
+    return pool
+
+
+def make_pool_loader(
+    pool: ViewPool, recipe: dict[str, Any], batch_size: int, step: int, rank: int, world: int
+) -> Iterator[dict[str, Any]]:
+    dataset = PoolDataset(pool, int(recipe["data"]["seed"]))
+    sampler = StepSampler(
+        len(dataset), batch_size, int(recipe["data"]["seed"]), rank, world, step, encode_epoch=True
+    )
+    workers = int(recipe["data"]["workers"])
+    loader = DataLoader(
+        dataset,
+        batch_size=batch_size,
+        sampler=sampler,
+        num_workers=workers,
+        collate_fn=collate_pool,
+        persistent_workers=workers > 0,
+        prefetch_factor=4 if workers > 0 else None,
+    )
+    return iter(loader)
+
+
+def coverage(pool: ViewPool, seed: int, samples: int) -> dict[str, int]:
+    """Distinct views and scenes that `samples` draws of make_pool_loader have shown so far."""
+    views = pool.recipe.num_views
+    if samples >= views:
+        return {"views_seen": views, "scenes_seen": pool.recipe.num_scenes}
+    shown = epoch_order(views, seed, 0)[:samples]
+    scenes = torch.unique(torch.div(shown, pool.recipe.views_per_scene, rounding_mode="floor"))
+    return {"views_seen": int(samples), "scenes_seen": int(scenes.numel())}
+
+
+def autocast(precision: str, device: torch.device) -> contextlib.AbstractContextManager[Any]:
+    """bf16 autocast for the forward pass (oneDNN uses AMX here), or nothing for fp32."""
+    if precision == "bf16":
+        return torch.autocast(device.type, dtype=torch.bfloat16)
+    if precision != "fp32":
+        raise ValueError(f"train.precision must be fp32 or bf16, got {precision!r}")
+    return contextlib.nullcontext()
+
+
+def as_float32(outputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """The losses run in fp32 whatever the forward's precision."""
+    return {k: v.float() if v.is_floating_point() else v for k, v in outputs.items()}

@@ -1,0 +1,171 @@
+"""The training fast path learns what the on-the-fly path learns, from a pool built once.
+
+- identical inputs: the cached frozen features (stored in float32) give the same losses and
+  gradients as running the whole model on the view's image (relative difference <= 1e-4);
+- the pool is keyed by what invalidates it and resumes a half-built build chunk by chunk;
+- a run on the fast path resumes mid-stage without repeating a step, and logs its coverage;
+- bf16 autocast (the shipped recipe's setting) ends a 200-step run within 2% of fp32's loss.
+
+    python -m pytest -q tests/test_fastpath.py
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from maskgrasp.data import pool as pool_module
+from maskgrasp.data.pool import PoolDataset, ViewPool, collate_pool, feature_key, ids_to_masks
+from maskgrasp.data.views import ViewRecipe, render_views
+from maskgrasp.fastpath import CachedForward, as_float32
+from maskgrasp.losses import maskgrasp_losses
+from maskgrasp.model.registry import build_model
+from maskgrasp.text import TextEncoder
+from maskgrasp.train import load_recipe, train
+
+REPO = Path(__file__).resolve().parents[1]
+SMOKE = REPO / "configs" / "smoke.toml"
+SMALL = {"input_size": 128, "num_proposals": 32, "proposal_channels": 48}
+
+
+@pytest.fixture(scope="module")
+def model() -> torch.nn.Module:
+    torch.manual_seed(0)
+    built = build_model("maskgrasp", SMALL)
+    built.set_stage("grasp")
+    return built
+
+
+@pytest.fixture(scope="module")
+def text() -> TextEncoder:
+    return TextEncoder(max_tokens=32)
+
+
+def _built_pool(root: Path, model: torch.nn.Module, recipe: ViewRecipe, dtype: str) -> ViewPool:
+    pool = ViewPool(root, recipe, feature_key(model, dtype))
+    model.eval()
+    pool.build(model, workers=0, dtype=dtype, log=lambda _: None)
+    model.train()
+    return pool
+
+
+def test_cached_features_give_the_same_losses_and_gradients(
+    tmp_path: Path, model: torch.nn.Module, text: TextEncoder
+) -> None:
+    recipe = ViewRecipe(num_scenes=4, views_per_scene=2, input_size=128)
+    pool = _built_pool(tmp_path, model, recipe, "float32")
+    dataset = PoolDataset(pool, seed=0)
+    items = [dataset[i] for i in range(len(dataset))]
+    cached = collate_pool(items)
+    # The same views rendered again, as the on-the-fly path would feed them: image and masks.
+    images = [view.image for scene in range(4) for view in render_views(recipe, scene)[0]]
+    masks, valid = ids_to_masks(cached["gt_instance_ids"])
+    on_the_fly = {**cached, "image": torch.from_numpy(np.stack(images))}
+    on_the_fly.pop("gt_instance_ids")
+    on_the_fly.update(gt_instance_masks=masks, gt_instance_masks_valid=valid)
+    tokens, mask = text.encode(cached["prompt"])
+    shapes = pool.feature_meta()["shapes"]
+
+    def losses_and_gradients(run: object) -> tuple[dict[str, float], list[torch.Tensor]]:
+        model.zero_grad(set_to_none=True)
+        losses = run()  # type: ignore[operator]
+        losses["loss"].backward()
+        grads = [p.grad.clone() for p in model.parameters() if p.grad is not None]
+        return {k: float(v.detach()) for k, v in losses.items()}, grads
+
+    reference, reference_grads = losses_and_gradients(
+        lambda: maskgrasp_losses(model(on_the_fly["image"], tokens, mask), on_the_fly, 4, 16.0)
+    )
+    fast = CachedForward(model, shapes, channels_last=False)
+    result, grads = losses_and_gradients(
+        lambda: maskgrasp_losses(as_float32(fast(cached["frozen"], tokens, mask)), cached, 4, 16.0)
+    )
+    assert reference["positive_fraction"] > 0  # the comparison covers the matched-proposal terms
+    for key, value in reference.items():
+        assert abs(result[key] - value) <= 1e-4 * max(abs(value), 1e-3), (key, value, result[key])
+    assert len(grads) == len(reference_grads) > 10
+    for got, wanted in zip(grads, reference_grads, strict=True):
+        assert (got - wanted).norm() <= 1e-4 * max(float(wanted.norm()), 1e-6)
+
+
+def test_the_pool_is_keyed_by_what_invalidates_it_and_resumes(
+    tmp_path: Path, model: torch.nn.Module, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    recipe = ViewRecipe(num_scenes=5, views_per_scene=2, input_size=128)
+    assert ViewRecipe(num_scenes=5, input_size=128, generator="other").key() != recipe.key()
+    assert ViewRecipe(num_scenes=5, input_size=160).key() != recipe.key()
+    assert ViewRecipe.from_dict(json.loads(json.dumps(recipe.to_dict()))).key() == recipe.key()
+    assert feature_key(model, "float16") != feature_key(model, "float32")
+    other = build_model("maskgrasp", SMALL)
+    assert feature_key(other, "float16") != feature_key(model, "float16")  # another seg. head
+
+    monkeypatch.setattr(pool_module, "CHUNK_SCENES", 2)
+    pool = _built_pool(tmp_path, model, recipe, "float16")
+    assert pool.complete() and len(list(pool.chunks())) == 3
+    first = np.array(pool.features())
+    (pool.feature_dir / "done" / "00001").unlink()
+    again = ViewPool(tmp_path, recipe, pool.feature_key)
+    assert not again.complete()
+    stats = again.build(model.eval(), workers=0, log=lambda _: None)
+    model.train()
+    assert stats["views"] == 4  # only the missing chunk (2 scenes x 2 views) was redone
+    np.testing.assert_array_equal(np.array(again.features()), first)
+    assert np.abs(first).sum(1).min() > 0  # every row was written
+
+
+def _fast_recipe(tmp_path: Path, *extra: str) -> dict:
+    return load_recipe(
+        SMOKE,
+        [
+            f"run.out_dir={tmp_path / 'run'}",
+            f"data.pool_dir={tmp_path / 'pools'}",
+            "segmentation.steps=2",
+            "segmentation.batch_size=2",
+            "train.batch_size=2",
+            "data.pool_scenes=6",
+            *extra,
+        ],
+    )
+
+
+def test_a_fast_path_run_resumes_and_logs_its_coverage(tmp_path: Path) -> None:
+    small = ["train.log_every=1", "train.checkpoint_every=1"]
+    train(_fast_recipe(tmp_path, *small, "train.steps=2"))
+    train(_fast_recipe(tmp_path, *small, "train.steps=4"))
+    records = [
+        json.loads(line) for line in (tmp_path / "run/metrics.jsonl").read_text().splitlines()
+    ]
+    grasp = [r for r in records if r["stage"] == "grasp"]
+    assert [r["step"] for r in grasp] == [1, 2, 3, 4]  # no grasp step was run twice
+    assert [r["views_seen"] for r in grasp] == [2, 4, 6, 6]
+    assert grasp[-1]["scenes_seen"] == 6
+    pools = [r for r in records if r["stage"] == "pool"]
+    assert pools[0]["views_built"] == 6 and pools[1]["views_built"] == 0  # built once
+
+
+@pytest.mark.slow
+def test_bf16_ends_a_short_run_within_two_percent_of_fp32(tmp_path: Path) -> None:
+    def final_loss(name: str, precision: str) -> float:
+        recipe = _fast_recipe(
+            tmp_path / name,
+            "train.steps=200",
+            "train.log_every=20",
+            "data.augment=true",
+            "data.cache_items=false",
+            "data.pool_scenes=64",
+            "train.batch_size=8",
+            f'train.precision="{precision}"',
+            "train.channels_last=true",
+        )
+        recipe["data"]["pool_dir"] = str(tmp_path / "pools")  # one pool for both runs
+        train(recipe)
+        lines = (tmp_path / name / "run/metrics.jsonl").read_text().splitlines()
+        losses = [json.loads(line)["loss"] for line in lines if '"grasp"' in line]
+        return float(np.mean(losses[-3:]))  # the last 60 steps
+
+    fp32, bf16 = final_loss("fp32", "fp32"), final_loss("bf16", "bf16")
+    assert abs(bf16 - fp32) <= 0.02 * fp32, (fp32, bf16)
