@@ -32,6 +32,7 @@ from maskgrasp.data.pool import (
     feature_key,
     split_frozen,
 )
+from maskgrasp.data.scene import generator_version
 from maskgrasp.data.stream import StepSampler, epoch_order
 from maskgrasp.data.views import ViewRecipe
 from maskgrasp.text import TextEncoder
@@ -62,6 +63,7 @@ def view_recipe(recipe: dict[str, Any], input_size: int) -> ViewRecipe:
         num_scenes=int(data["pool_scenes"]),
         views_per_scene=int(data["views_per_scene"]),
         input_size=input_size,
+        generator=generator_version(str(data["generator"]) or None),
         augmentation=Augmentation(enabled=augment),
         camera=CameraSimulation(enabled=augment and bool(data["camera"])),
     )

@@ -352,9 +352,10 @@ class SyntheticSceneDataset(Dataset):
         input_size: int = 224,
         augment: bool = True,
         jpeg: bool = True,
+        generator: str | None = None,
     ):
         self.seed, self.num_scenes, self.split = seed, num_scenes, split
-        self.input_size, self.jpeg = input_size, jpeg
+        self.input_size, self.jpeg, self.generator = input_size, jpeg, generator
         self.augment = Augmentation(enabled=augment)
         self.epoch = 0
 
@@ -365,7 +366,7 @@ class SyntheticSceneDataset(Dataset):
         self.epoch = epoch
 
     def __getitem__(self, position: int) -> dict:
-        scene = generate_scene(self.seed, self.split, position)
+        scene = generate_scene(self.seed, self.split, position, version=self.generator)
         if self.jpeg:
             scene.image = _jpeg_roundtrip(scene.image)
         rng = np.random.default_rng([self.seed, self.epoch, position, 7])

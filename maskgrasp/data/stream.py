@@ -108,6 +108,7 @@ def make_loader(
             split=str(data["split"]),
             input_size=input_size,
             augment=bool(data["augment"]),
+            generator=str(data["generator"]) or None,
         )
     if data.get("cache_items", False):
         if bool(data["augment"]) or int(data["workers"]) > 0:

@@ -128,7 +128,7 @@ def instance_id_map(masks: np.ndarray) -> np.ndarray:
 
 def render_views(recipe: ViewRecipe, scene_index: int) -> tuple[list[View], list[ScenePrompt]]:
     """The recipe's K views of scene `scene_index` and the scene's prompts (unmirrored)."""
-    scene = generate_scene(recipe.seed, recipe.split, scene_index)
+    scene = generate_scene(recipe.seed, recipe.split, scene_index, version=recipe.generator)
     grasps = tagged_grasps(scene)
     masks = [o.mask for o in scene.objects]
     views = []

@@ -1,0 +1,120 @@
+"""Training recipes: DEFAULT_RECIPE, TOML files on top of it, `section.key=value` overrides.
+
+Every key a recipe may set is declared in DEFAULT_RECIPE with its default and, where it is not
+obvious, what it means; an unknown section or key is an error (a misspelt setting must not be
+silently ignored). configs/*.toml are the project's recipes; maskgrasp.train runs them.
+
+    python -m maskgrasp.recipe configs/maskgrasp_long.toml   # prints the full recipe
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from maskgrasp.losses import LOSS_DEFAULTS
+
+DEFAULT_RECIPE: dict[str, Any] = {
+    "run": {"name": "maskgrasp", "out_dir": "runs/maskgrasp", "seed": 0, "device": "auto"},
+    "data": {
+        "seed": 0,
+        "split": "seen",
+        "num_scenes": 100_000,
+        "augment": True,
+        "workers": 1,
+        # Render each scene once and keep its item (tiny unaugmented recipes: configs/smoke.toml).
+        "cache_items": False,
+        # An imported Grasp-Anything-layout folder (docs/own-data.md) instead of generated scenes.
+        "path": "",
+        # Scene generator version ("" = maskgrasp.data.scene.GENERATOR_VERSION); pin it in recipes.
+        "generator": "",
+        # The grasp stage's fast path (maskgrasp/fastpath.py, docs/training.md): "auto" = on for
+        # frozen-backbone MaskGrasp recipes on CPU. Its pool: scenes x views, where it is stored,
+        # how many processes render it, the cached features' dtype, the camera simulation.
+        "fast_path": "auto",
+        "pool_scenes": 50_000,
+        "views_per_scene": 2,
+        "pool_dir": "data/pools",
+        "pool_workers": 2,
+        "feature_dtype": "float16",
+        "camera": True,
+    },
+    "model": {"name": "maskgrasp", "config": {}},
+    "text": {"path": "", "max_tokens": 32, "embedding_cache": ""},
+    "segmentation": {"steps": 300, "batch_size": 16, "lr": 1e-3, "weight_decay": 1e-4},
+    "train": {
+        "steps": 2000,
+        "batch_size": 16,
+        "lr": 1e-3,
+        "weight_decay": 1e-4,
+        "warmup_steps": 100,
+        "grad_clip": 5.0,
+        "log_every": 10,
+        "checkpoint_every": 250,
+        "resume": True,
+        # Start from these weights (a checkpoint, or an exported model folder: its checkpoint.pt,
+        # else read back from its ONNX graphs); the model is the checkpoint's, the optimiser new.
+        "init_from": "",
+        # Forward precision (bf16 = autocast, AMX on this CPU; losses stay fp32) and memory format.
+        "precision": "fp32",
+        "channels_last": False,
+        # BatchNorm keeps its statistics (eval mode) while the rest trains: read-back weights
+        # have them folded away (export/readback.py), and small fine-tuning batches are noisy.
+        "freeze_batchnorm": False,
+    },
+    "loss": dict(LOSS_DEFAULTS),
+}
+
+
+# ------------------------------------------------------------------ recipe
+def _parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"value = {text}")["value"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def load_recipe(path: str | Path | None, overrides: list[str] | None = None) -> dict[str, Any]:
+    """DEFAULT_RECIPE, updated by the TOML file, updated by `section.key=value` overrides.
+
+    Unknown sections or keys raise ValueError (check_recipe_keys)."""
+    recipe = copy.deepcopy(DEFAULT_RECIPE)
+    if path:
+        with open(path, "rb") as handle:
+            for section, values in tomllib.load(handle).items():
+                recipe.setdefault(section, {}).update(values)
+    for override in overrides or []:
+        key, _, text = override.partition("=")
+        *sections, leaf = key.strip().split(".")
+        node = recipe
+        for section in sections:
+            node = node.setdefault(section, {})
+        node[leaf] = _parse_value(text.strip())
+    check_recipe_keys(recipe, DEFAULT_RECIPE)
+    return recipe
+
+
+def check_recipe_keys(recipe: dict[str, Any], defaults: dict[str, Any], where: str = "") -> None:
+    """Every section and key must be one DEFAULT_RECIPE has: a misspelt key is an error, not a
+    silently ignored setting. A section whose default is an empty table (model.config) is free
+    here and checked by its owner (the model's config dataclass)."""
+    for key, value in recipe.items():
+        name = f"{where}{key}"
+        if key not in defaults:
+            known = ", ".join(sorted(defaults))
+            raise ValueError(f"unknown recipe key {name!r} (known here: {known})")
+        default = defaults[key]
+        if isinstance(default, dict) and default:
+            if not isinstance(value, dict):
+                raise ValueError(f"recipe key {name!r} must be a table")
+            check_recipe_keys(value, default, f"{name}.")
+
+
+if __name__ == "__main__":
+    print(
+        json.dumps(load_recipe(sys.argv[1] if len(sys.argv) > 1 else None, sys.argv[2:]), indent=1)
+    )
