@@ -22,7 +22,8 @@ REPOSITORY = Path(__file__).resolve().parents[1]
 @pytest.mark.parametrize("split", ["seen", "unseen"])
 def test_generated_sample_meets_benchmark_v1_thresholds(split: str) -> None:
     stats = summarise(
-        *facts_from_scenes(generate_scene(1001, split, i) for i in range(80)), draws=4
+        *facts_from_scenes(generate_scene(1001, split, i, version="1.1.0") for i in range(80)),
+        draws=4,
     )
     assert failed_thresholds(stats) == []
     assert stats["fraction_scenes_3plus_objects"] >= 0.6
@@ -43,7 +44,8 @@ def test_stats_cli_reads_a_folder(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     stats = json.loads(result.stdout)
     memory = summarise(
-        *facts_from_scenes(generate_scene(3001, "seen", i) for i in range(8)), draws=2
+        *facts_from_scenes(generate_scene(3001, "seen", i, version="1.1.0") for i in range(8)),
+        draws=2,
     )
     for key in ("scenes", "objects", "prompts", "fraction_scenes_3plus_objects",
                 "fraction_attribute_or_position_prompts", "fraction_part_prompts",

@@ -56,11 +56,14 @@ def test_folders_from_same_seed_are_byte_identical(tmp_path: Path) -> None:
     assert "benchmark.json" in first
 
 
+@pytest.mark.parametrize("version", ["1.1.0", "2.0.0"])
 @pytest.mark.parametrize("split", ["seen", "unseen"])
-def test_grasps_lie_on_their_object_or_part_and_have_sensible_sizes(split: str) -> None:
+def test_grasps_lie_on_their_object_or_part_and_have_sensible_sizes(
+    split: str, version: str
+) -> None:
     checked = 0
     for index in range(12):
-        scene = generate_scene(3, split, index)
+        scene = generate_scene(3, split, index, version=version)
         union = np.zeros(scene.image.shape[:2], int)
         for obj in scene.objects:
             union += obj.mask
@@ -99,11 +102,12 @@ def test_antipodal_grasps_close_across_the_narrow_side_of_a_pen() -> None:
 
 
 def test_split_discipline_and_absent_prompts() -> None:
+    # v1's words; generator v2's own discipline is tests/test_data_v2.py
     absent = total = 0
     for index in range(40):
-        seen_scene = generate_scene(5, "seen", index)
+        seen_scene = generate_scene(5, "seen", index, version="1.1.0")
         assert all(obj.category in SEEN_CATEGORIES for obj in seen_scene.objects)
-        unseen_scene = generate_scene(5, "unseen", index)
+        unseen_scene = generate_scene(5, "unseen", index, version="1.1.0")
         categories = [obj.category for obj in unseen_scene.objects]
         assert any(name in UNSEEN_CATEGORIES for name in categories)
         assert any(name in SEEN_CATEGORIES for name in categories), "no Seen distractor"

@@ -124,8 +124,11 @@ def lay_paper(rng: np.random.Generator, table: np.ndarray) -> None:
     size = table.shape[0]
     page = _crop(rng, photo(str(rng.choice(PAPER_PHOTOS))), 110, 85)
     centre = rng.uniform(0.15 * size, 0.85 * size, size=2)
-    turn = cv2.getRotationMatrix2D((42.5, 55.0), float(rng.uniform(0, 360)), 1.0)
-    turn[:, 2] += centre - [42.5, 55.0]
+    angle = np.deg2rad(rng.uniform(0, 360))
+    cos_a, sin_a = np.cos(angle), np.sin(angle)
+    rotation = np.array([[cos_a, sin_a], [-sin_a, cos_a]])  # about the page's centre
+    shift = centre - rotation @ np.array([42.5, 55.0])
+    turn = np.concatenate([rotation, shift[:, None]], axis=1)
     warped = cv2.warpAffine(page, turn, (size, size), flags=cv2.INTER_LINEAR)
     cover = cv2.warpAffine(np.ones((110, 85), np.float32), turn, (size, size))
     table *= 1 - cover[..., None]

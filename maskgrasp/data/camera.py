@@ -29,16 +29,17 @@ def tilt(rng: np.random.Generator, size: int) -> np.ndarray | None:
     far_edge = rng.uniform(0.0, 0.18) * size if rng.random() < 0.6 else 0.0
     spread = rng.uniform(0.0, 0.06) * size
     sway = rng.uniform(-0.03, 0.03) * size
-    source = np.float32([[0, 0], [size, 0], [size, size], [0, size]])
-    target = np.float32(
+    source = np.array([[0, 0], [size, 0], [size, size], [0, size]], np.float32)
+    target = np.array(
         [
             [keystone + sway, far_edge],
             [size - keystone + sway, far_edge],
             [size + spread, size + spread],
             [-spread, size + spread],
-        ]
+        ],
+        np.float32,
     )
-    return cv2.getPerspectiveTransform(source, target)
+    return np.asarray(cv2.getPerspectiveTransform(source, target), np.float64)
 
 
 def _apply(homography: np.ndarray, points: np.ndarray) -> np.ndarray:

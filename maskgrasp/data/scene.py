@@ -37,7 +37,7 @@ from maskgrasp.geometry import corners
 GENERATOR_V1 = "maskgrasp-synth-1.1.0"  # benchmark v1: frozen (tests/test_data_frozen_v1.py)
 GENERATOR_V2 = "maskgrasp-synth-2.0.0"  # maskgrasp.data.scene_v2
 GENERATORS = (GENERATOR_V1, GENERATOR_V2)
-GENERATOR_VERSION = GENERATOR_V1  # what generate_scene renders when no version is given
+GENERATOR_VERSION = GENERATOR_V2  # what generate_scene renders when no version is given
 IMAGE_SIZE = 416
 SPLIT_CODES = {"seen": 1, "unseen": 2, "all": 3}
 OBJECT_COUNT_WEIGHTS = {1: 0.05, 2: 0.15, 3: 0.25, 4: 0.24, 5: 0.18, 6: 0.13}

@@ -61,7 +61,7 @@ from maskgrasp.data.vocabulary import BY_NAME, SEEN, UNSEEN, categories_for
 OBJECT_COUNT_WEIGHTS = {1: 0.04, 2: 0.1, 3: 0.2, 4: 0.22, 5: 0.18, 6: 0.14, 7: 0.08, 8: 0.04}
 LAYOUT_WEIGHTS = {"spread": 0.55, "pile": 0.25, "bin": 0.2}
 MIN_VISIBLE_FRACTION = {"spread": 0.6, "pile": 0.45, "bin": 0.45}
-DUPLICATE_PROBABILITY = 0.8
+DUPLICATE_PROBABILITY = 0.9
 LOOK_ALIKE_PROBABILITY = 0.5
 PART_PROMPT_PROBABILITY = 0.45
 ON_TOP_PIXELS = 40  # an object lies on another when it hides at least this much of it
@@ -79,7 +79,7 @@ def _choose_categories(rng: np.random.Generator, split: str) -> list[str]:
         targets = [str(rng.choice(pool))]
     chosen = list(targets)
     room = count - len(chosen) - (1 if split == "unseen" else 0)
-    if room >= 1 and rng.random() < DUPLICATE_PROBABILITY * min(room, 2) / 2:
+    if room >= 2 and rng.random() < DUPLICATE_PROBABILITY or room == 1 and rng.random() < 0.6:
         chosen.append(str(rng.choice(chosen)))
     while len(chosen) < count:
         look_alikes = [

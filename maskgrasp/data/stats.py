@@ -8,7 +8,9 @@ prompts and of absent prompts, and two sanity baselines scored with the official
 (maskgrasp.metrics.grasp_success): a random grasp on the correct object's visible mask
 ("oracle object") and a random grasp anywhere in the image. Random grasps take a uniform
 angle and a (w, h) pair drawn from the folder's own ground-truth grasps. ``--check`` exits
-non-zero when a benchmark-v1 threshold (docs/data.md) is missed.
+non-zero when a benchmark threshold (docs/data.md) is missed: v1's, and for a generator-v2
+folder also v2's (≥ 2,000 prompts, relational and description prompts, and no Seen-split
+prompt saying an Unseen word). Prompt kinds come from the text (maskgrasp.data.phrasing).
 """
 
 from __future__ import annotations
@@ -24,7 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from maskgrasp.data.layout import index_folder, read_grasp_labels, read_mask
-from maskgrasp.data.scene import Scene
+from maskgrasp.data.phrasing import prompt_kind
+from maskgrasp.data.scene import GENERATOR_V2, Scene
+from maskgrasp.data.vocabulary import mentions_unseen
 from maskgrasp.geometry import to_grasp_anything
 from maskgrasp.metrics import grasp_success
 
@@ -33,6 +37,13 @@ THRESHOLDS = {
     "fraction_attribute_or_position_prompts": (">=", 0.25),
     "oracle_object_random_grasp_success": ("<=", 0.30),
 }
+V2_THRESHOLDS = {
+    "prompts": (">=", 2000),
+    "fraction_relational_prompts": (">=", 0.10),
+    "fraction_description_prompts": (">=", 0.08),
+}
+# A Seen-split folder (training and the Seen test) never says an Unseen category's words.
+V2_SEEN_THRESHOLDS = {"prompts_saying_unseen_words": ("<=", 0)}
 
 
 @dataclass
@@ -42,6 +53,7 @@ class PromptFacts:
     category: str
     object_mask: np.ndarray | None  # bool [H, W] of the target object (None when absent)
     target_grasps: np.ndarray  # [G, 5] our convention
+    text: str = ""
 
 
 def facts_from_folder(root: Path) -> tuple[list[int], list[PromptFacts], list[np.ndarray], tuple]:
@@ -60,7 +72,9 @@ def facts_from_folder(root: Path) -> tuple[list[int], list[PromptFacts], list[np
     for record in index.samples:
         names = index.object_names[record.scene]
         if record.object_index is None:
-            facts.append(PromptFacts("absent", False, record.category, None, np.zeros((0, 5))))
+            facts.append(
+                PromptFacts("absent", False, record.category, None, np.zeros((0, 5)), record.prompt)
+            )
             continue
         if record.scene not in cache:
             masks, grasps = [], []
@@ -78,9 +92,8 @@ def facts_from_folder(root: Path) -> tuple[list[int], list[PromptFacts], list[np
         else:
             target = grasps[record.object_index]
         twins = sum(name == names[record.object_index] for name in names) > 1
-        facts.append(
-            PromptFacts(record.kind, twins, record.category, masks[record.object_index], target)
-        )
+        mask = masks[record.object_index]
+        facts.append(PromptFacts(record.kind, twins, record.category, mask, target, record.prompt))
     return objects_per_scene, facts, all_grasps, shape
 
 
@@ -99,14 +112,23 @@ def facts_from_scenes(
         names = [obj.category for obj in scene.objects]
         for prompt in scene.prompts:
             if prompt.object_index is None:
-                facts.append(PromptFacts("absent", False, prompt.category, None, np.zeros((0, 5))))
+                facts.append(
+                    PromptFacts(
+                        "absent", False, prompt.category, None, np.zeros((0, 5)), prompt.text
+                    )
+                )
                 continue
             obj = scene.objects[prompt.object_index]
             target = obj.part_grasps[prompt.part] if prompt.part else obj.grasps
             twins = names.count(obj.category) > 1
             facts.append(
                 PromptFacts(
-                    "part" if prompt.part else "object", twins, prompt.category, obj.mask, target
+                    "part" if prompt.part else "object",
+                    twins,
+                    prompt.category,
+                    obj.mask,
+                    target,
+                    prompt.text,
                 )
             )
     return objects_per_scene, facts, all_grasps, shape
@@ -147,6 +169,7 @@ def summarise(
     scenes = len(objects_per_scene)
     prompts = len(facts)
     kinds = Counter(fact.kind for fact in facts)
+    wordings = Counter(prompt_kind(fact.text) for fact in facts)
     present = [fact for fact in facts if fact.object_mask is not None]
     stacked = (
         np.concatenate([g for g in all_grasps if len(g)])
@@ -168,6 +191,10 @@ def summarise(
         / max(prompts, 1),
         "fraction_part_prompts": kinds["part"] / max(prompts, 1),
         "fraction_absent_prompts": kinds["absent"] / max(prompts, 1),
+        "fraction_relational_prompts": wordings["relation"] / max(prompts, 1),
+        "fraction_description_prompts": wordings["description"] / max(prompts, 1),
+        "prompts_saying_unseen_words": sum(bool(mentions_unseen(f.text)) for f in facts),
+        "distinct_prompts": len({fact.text for fact in facts}),
         "mean_grasps_per_target": float(np.mean([len(f.target_grasps) for f in present]))
         if present
         else 0.0,
@@ -183,8 +210,14 @@ def summarise(
 
 
 def failed_thresholds(stats: dict) -> list[str]:
+    """Thresholds missed: v1's, plus v2's when stats["generator_version"] is generator v2."""
+    thresholds = dict(THRESHOLDS)
+    if stats.get("generator_version") == GENERATOR_V2:
+        thresholds.update(V2_THRESHOLDS)
+        if stats.get("split") == "seen":
+            thresholds.update(V2_SEEN_THRESHOLDS)
     failures = []
-    for key, (op, limit) in THRESHOLDS.items():
+    for key, (op, limit) in thresholds.items():
         value = stats[key]
         ok = value >= limit if op == ">=" else value <= limit
         if not ok:
@@ -197,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("folder", type=Path)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--draws", type=int, default=10, help="random grasps per prompt")
-    parser.add_argument("--check", action="store_true", help="exit 1 when a v1 threshold fails")
+    parser.add_argument("--check", action="store_true", help="exit 1 when a threshold fails")
     args = parser.parse_args(argv)
     stats = summarise(*facts_from_folder(args.folder), draws=args.draws)
     benchmark = args.folder / "benchmark.json"
@@ -207,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
         stats["split"] = info.get("split")
         stats["seed"] = info.get("seed")
     failures = failed_thresholds(stats)
-    stats["benchmark_v1_failures"] = failures
+    stats["benchmark_failures"] = failures
     if args.json:
         print(json.dumps(stats, indent=2))
     else:
