@@ -62,6 +62,19 @@ def _accuracy_cells(row: dict[str, Any]) -> list[str]:
     ]
 
 
+def _recall_pair_cells(row: dict[str, Any]) -> list[str]:
+    """Seen / Unseen recall@M and top-1 | recalled, for Table 1."""
+    accuracy = row.get("accuracy") or {}
+    seen, unseen = accuracy.get("seen") or {}, accuracy.get("unseen") or {}
+
+    def pair(key: str) -> str:
+        if seen.get(key) is None or unseen.get(key) is None:
+            return "–"
+        return f"{seen[key]:.3f} / {unseen[key]:.3f}"
+
+    return [pair("recall"), pair("success_given_recalled")]
+
+
 def _size_cells(row: dict[str, Any]) -> list[str]:
     if "params" not in row:
         return ["–"] * 6
@@ -102,6 +115,8 @@ def table_1(models: list[dict[str, Any]]) -> list[str]:
         "Seen",
         "Unseen",
         "H",
+        "Recall@M S / U",
+        "Top-1 \\| recalled S / U",
         "Params trainable / total",
         "GFLOPs",
         "Eager ms",
@@ -111,11 +126,63 @@ def table_1(models: list[dict[str, Any]]) -> list[str]:
     ]
     main_rows = [row for row in models if row["group"] in ("baseline", "main")]
     sanity = [row for row in models if row["group"] == "sanity"]
-    lines = [[row["label"], *_accuracy_cells(row), *_size_cells(row)] for row in main_rows]
+    lines = [
+        [row["label"], *_accuracy_cells(row), *_recall_pair_cells(row), *_size_cells(row)]
+        for row in main_rows
+    ]
     lines += [
-        [f"*sanity:* {row['label']}", *_accuracy_cells(row), *_size_cells(row)] for row in sanity
+        [
+            f"*sanity:* {row['label']}",
+            *_accuracy_cells(row),
+            *_recall_pair_cells(row),
+            *_size_cells(row),
+        ]
+        for row in sanity
     ]
     return _table(header, lines)
+
+
+def _recall_cells(figures: dict[str, Any] | None) -> list[str]:
+    """top-1, recall@M, recall@64, top-1 | recalled, median rank of the first good proposal."""
+    if not figures or figures.get("recall") is None:
+        return ["–"] * 5
+    median = figures.get("median_first_good_rank")
+    return [
+        _rate(figures.get("success")),
+        f"{figures['recall']:.3f} @{figures.get('proposals', '?')}",
+        _rate(figures.get("recall_at_64")),
+        _rate(figures.get("success_given_recalled")),
+        "–" if median is None else f"{median:g}",
+    ]
+
+
+RECALL_HEADER = ["top-1", "recall@M", "recall@64", "top-1 \\| recalled", "median first-good rank"]
+
+
+def recall_tables(models: list[dict[str, Any]]) -> list[str]:
+    """Proposal recall per model and split, then by prompt kind for the main rows."""
+    lines = []
+    for row in models:
+        if row.get("accuracy") is None:
+            continue
+        label = row["label"] if row["group"] != "sanity" else f"*sanity:* {row['label']}"
+        for split in ("seen", "unseen"):
+            lines.append([label, split, *_recall_cells(row["accuracy"].get(split))])
+    out = _table(["Model", "Split", *RECALL_HEADER], lines)
+    kind_lines = []
+    for row in models:
+        if row["group"] != "main" or row.get("accuracy") is None:
+            continue
+        for split in ("seen", "unseen"):
+            kinds = (row["accuracy"].get(split) or {}).get("by_kind") or {}
+            for kind, figures in kinds.items():
+                kind_lines.append(
+                    [row["label"], split, kind, str(figures["n"]), *_recall_cells(figures)]
+                )
+    if kind_lines:
+        out += ["### By prompt kind (main rows)", ""]
+        out += _table(["Model", "Split", "Prompt kind", "n", *RECALL_HEADER], kind_lines)
+    return out
 
 
 README_BEGIN = "<!-- bench.compare: table 1 -->"
@@ -214,6 +281,17 @@ def render(results: dict[str, Any]) -> str:
         ],
     )
 
+    out += [
+        "## Proposal recall",
+        "",
+        "recall@M: the share of present prompts for which any of the M raw proposals the scorer "
+        "ranks (before NMS and gripper filters) succeeds by the same criterion against the "
+        "target's grasps (the part's grasps for part prompts); recall@64 beside it whatever M "
+        "is. top-1 | recalled: top-1 success among the recalled prompts. The rank is 0-based "
+        "(0 = the top-1 is good). Prompt kinds: maskgrasp.evaluate.prompt_kind.",
+        "",
+    ]
+    out += recall_tables(models)
     out += [
         "## Absent targets",
         "",

@@ -139,6 +139,10 @@ def test_quick_comparison_writes_results_and_markdown(workspace: Path) -> None:
             assert 0 < summary["n"] <= 8
             low, high = summary["success_ci95"]
             assert 0.0 <= low <= summary["success"] <= high <= 1.0
+            # Proposal recall bounds top-1 from above; recall@64 is recall@M when M <= 64.
+            assert summary["success"] <= summary["recall"] <= 1.0
+            if summary["proposals"] <= 64:
+                assert summary["recall_at_64"] == summary["recall"]
         assert 0.0 <= accuracy["H"] <= 1.0 and len(accuracy["H_ci95"]) == 2
         assert accuracy["absent"]["n_absent"] > 0
     # The oracle knows where the object is and whether it is there.
@@ -158,8 +162,12 @@ def test_quick_comparison_writes_results_and_markdown(workspace: Path) -> None:
         "## Table 1 on our benchmark",
         "## Ablations on our benchmark",
         "## Absent targets",
+        "## Proposal recall",
     ):
         assert heading in text
+    assert "| Recall@M S / U |" in text and "median first-good rank" in text
+    maskgrasp_seen = by_name["maskgrasp"]["accuracy"]["seen"]
+    assert f"{maskgrasp_seen['recall']:.3f} @{maskgrasp_seen['proposals']}" in text
     for row_name, *_ in PAPER_TABLE_1:
         assert row_name in text
     assert "0.479 ⚠" in text  # MaskGrasp + CLIP: printed H 0.45, 2SU/(S+U) = 0.479
