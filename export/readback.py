@@ -176,14 +176,20 @@ def read_back(folder: Path, verify: bool = True) -> dict[str, Any]:
 
 
 def load_weights(source: str | Path) -> dict[str, Any]:
-    """A checkpoint file, or an exported folder's checkpoint.pt (read back when it has none)."""
+    """A checkpoint file, or an exported folder's checkpoint.pt (read back when it has none).
+
+    A folder's checkpoint.pt is plain data and loads with ``weights_only=True`` (folders are
+    shared); a checkpoint file named directly is trusted like ``python -m export --checkpoint``.
+    """
     path = Path(source)
-    if path.is_dir():
-        if (path / CHECKPOINT_FILE).is_file():
-            path = path / CHECKPOINT_FILE
-        else:
-            return read_back(path)
-    checkpoint: dict[str, Any] = torch.load(path, map_location="cpu", weights_only=False)
+    if not path.is_dir():
+        loaded: dict[str, Any] = torch.load(path, map_location="cpu", weights_only=False)
+        return loaded
+    if not (path / CHECKPOINT_FILE).is_file():
+        return read_back(path)
+    checkpoint: dict[str, Any] = torch.load(
+        path / CHECKPOINT_FILE, map_location="cpu", weights_only=True
+    )
     return checkpoint
 
 
