@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import compare_report
+from bench import compare_report, results_sections
 
 THREADS = 2
 DEFAULT_MANIFEST = Path("configs/compare.toml")
@@ -340,7 +340,9 @@ def run(
     for row in rows:
         (results_dir / f"{row['name']}.json").write_text(json.dumps(row, indent=2) + "\n")
     markdown.parent.mkdir(parents=True, exist_ok=True)
-    markdown.write_text(compare_report.render(results))
+    # Sections other benches wrote (bench.sampling, bench.realframes) survive the rewrite.
+    kept = results_sections.kept_sections(markdown)
+    markdown.write_text(compare_report.render(results) + kept)
     return results
 
 

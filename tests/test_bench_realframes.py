@@ -121,9 +121,10 @@ def test_figures_on_a_known_case(tiny_model_dir: Path, tmp_path: Path) -> None:
 
 def test_cli_on_the_shipped_set(tiny_model_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "realframes.json"
+    page = tmp_path / "results.md"
     completed = subprocess.run(
         [sys.executable, "-m", "bench.realframes", "--model", str(tiny_model_dir)]
-        + ["--json", str(out)],
+        + ["--json", str(out), "--markdown", str(page)],
         cwd=REPO,
         capture_output=True,
         text=True,
@@ -137,6 +138,8 @@ def test_cli_on_the_shipped_set(tiny_model_dir: Path, tmp_path: Path) -> None:
     assert report["summary"]["frames"] == len(expected)
     for prompt in report["prompts"]:
         assert (prompt["pointing"] is None) == (not prompt["present"])
+    text = page.read_text()
+    assert "## Real frames" in text and "| coffee.png |" in text
     bad = subprocess.run(
         [sys.executable, "-m", "bench.realframes", "--model", str(tiny_model_dir)]
         + ["--frames", str(tmp_path / "missing.json")],

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import sampling
+from bench import results_sections, sampling
 from bench.sampling import CAMERA_FRAME, IDENTITY, PromptOutcome
 from maskgrasp.data.synth import generate_folder
 
@@ -112,11 +112,29 @@ def test_identity_frame_agrees_everywhere(tiny_model_dir: Path, tiny_benchmark: 
         assert summary["success_frame"] == summary["success_reference"]
 
 
+def test_sections_are_replaced_in_place_and_kept(tmp_path: Path) -> None:
+    page = tmp_path / "results.md"
+    page.write_text("# Results\n\nTable 1.\n")
+    results_sections.write_section(page, "sampling", "## Sampling\n\nold")
+    results_sections.write_section(page, "realframes", "## Real frames\n\nfigures")
+    results_sections.write_section(page, "sampling", "## Sampling\n\nnew")
+    text = page.read_text()
+    assert text.startswith("# Results\n\nTable 1.\n") and "old" not in text
+    assert text.index("new") < text.index("figures")
+    kept = results_sections.kept_sections(page)
+    assert "Table 1" not in kept and "new" in kept and "figures" in kept
+    page.write_text("# Rewritten by bench.compare\n" + kept)  # what bench.compare does
+    assert results_sections.kept_sections(page) == kept
+
+
 def test_cli_writes_the_report(tiny_model_dir: Path, tiny_benchmark: Path, tmp_path: Path) -> None:
     out = tmp_path / "sampling.json"
+    page = tmp_path / "results.md"
+    page.write_text("# Results\n\nother sections\n")
     completed = subprocess.run(
         [sys.executable, "-m", "bench.sampling", "--model", str(tiny_model_dir)]
-        + ["--data", str(tiny_benchmark), "--limit", "6", "--json", str(out)],
+        + ["--data", str(tiny_benchmark), "--limit", "6", "--json", str(out)]
+        + ["--markdown", str(page)],
         cwd=REPO,
         capture_output=True,
         text=True,
@@ -135,3 +153,7 @@ def test_cli_writes_the_report(tiny_model_dir: Path, tiny_benchmark: Path, tmp_p
             rate, (low, high) = summary[name]["rate"], summary[name]["ci95"]
             assert 0.0 <= low <= rate <= high <= 1.0
     assert 0.0 <= report["H_reference"] <= 1.0
+    text = page.read_text()
+    assert text.startswith("# Results\n\nother sections\n")
+    assert "## Sampling robustness" in text and "--limit 6" in text
+    assert f"| all | {pooled['n_present']} |" in text
