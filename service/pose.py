@@ -2,7 +2,8 @@
 
 What a robot needs on top of the 2D rectangles of ``POST /grasp``: for each grasp a position in
 metres in the camera optical frame, a top-down orientation quaternion and the gripper opening in
-metres. Numpy only (Pillow for 16-bit PNG depth); the HTTP routers call into it.
+metres. Numpy only (Pillow for 16-bit PNG depth); service.engine hands its gripper filter and
+pose function to maskgrasp.pipeline as request options, which runs them after the model.
 
 Frames and conventions (docs/robot.md says more):
 
@@ -404,7 +405,7 @@ def metric_gripper_filter(
     max_opening_m: float | None = None,
     min_jaw_m: float | None = None,
 ) -> Callable[[NDArray[np.float64]], NDArray[np.bool_]]:
-    """A `gripper_filter` for GraspRuntime.postprocess: keep grasps (M, 5) the gripper can execute.
+    """A `gripper_filter` request option (maskgrasp.pipeline): keep grasps (M, 5) it can execute.
 
     Runs on every candidate before NMS and top-k, so a request still gets top_k executable
     grasps. Same depth estimate as :func:`grasp_poses`; grasps without depth are kept (they are
