@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Turn the trained MaskGrasp run into the shipped models/default: calibrate on the held-out
 # validation split, evaluate on benchmark v1 (Seen / Unseen / H, absent targets), export to ONNX
-# with the int8 text encoder, and check the quantised artifact against the fp32 checkpoint.
+# with the int8 text encoder, check the quantised artifact against the fp32 checkpoint, and ship
+# the int8 image encoder only if it keeps the rule for quantised artifacts.
 #   scripts/ship_default_model.sh [RUN_DIR]     (default runs/maskgrasp_long, the shipped run)
 # Needs the benchmark-v1 folders of docs/data.md under data/bench_v1/.
 set -euo pipefail
@@ -19,3 +20,17 @@ python -m export --checkpoint "$run/model.pt" --out models/default --quantize-te
   --metrics results/maskgrasp_default_eval.json --calibration results/calibration.json
 python -m bench.quantization --checkpoint "$run/model.pt" --model models/default \
   --data data/bench_v1/test --limit "${QUANTIZATION_LIMIT:-400}" --json results/quantization.json
+# int8 image encoder (export.image_int8, calibrated on the validation split): quantised into
+# build/, shipped only if it keeps targets.md's rule (H loss <= 0.01, same top-1 >= 97%).
+python -m export.image_int8 --model models/default --calibration-data data/bench_v1/val \
+  --out build/default_int8
+set +e
+python -m bench.quantization --reference-model models/default --model build/default_int8 \
+  --data data/bench_v1/test --json results/image_int8.json --require-rule
+verdict=$?
+set -e
+case "$verdict" in
+  0) cp build/default_int8/image_encoder_int8.onnx build/default_int8/card.json models/default/ ;;
+  3) echo "int8 image encoder misses the rule (results/image_int8.json): models/default keeps fp32" ;;
+  *) exit "$verdict" ;;
+esac
