@@ -100,7 +100,7 @@ def decode(data: bytes, header: ImageHeader | None = None) -> RGBImage:
             f"the image decodes to {bgr.shape[1]}x{bgr.shape[0]}, its header says "
             f"{header.stored_width}x{header.stored_height}"
         )
-    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    rgb = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
     return np.ascontiguousarray(orient(rgb, header.orientation))
 
 

@@ -25,6 +25,7 @@ pipeline → engine → router.
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 import threading
 import time
@@ -316,7 +317,7 @@ class Engine:
                 for job in live:
                     job.future.set_exception(ApiError(503, "not_ready", "shutting down"))
                 continue
-            future.add_done_callback(lambda done, jobs=live: self._deliver(jobs, done))
+            future.add_done_callback(functools.partial(self._deliver, live))
 
     def _deliver(self, jobs: list[Job], done: asyncio.Future[list[Outcome | ApiError]]) -> None:
         assert self._slots is not None
