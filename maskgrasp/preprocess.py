@@ -1,9 +1,9 @@
 """Image → model input: the one resampling used by training, evaluation and the service.
 
-numpy + OpenCV, no torch, so `maskgrasp.runtime` (and the service) import it too. A model
+numpy + OpenCV, no torch, so `maskgrasp.pipeline` (and the service) import it too. A model
 answers best on inputs resampled exactly as in training; an earlier runtime that resized with
 Pillow's antialiased filter instead changed the top-1 grasp on ~45% of test prompts against
-the same checkpoint (bench.quantization), so the runtime now calls this module.
+the same checkpoint (bench.quantization), so the pipeline calls this module.
 
 The input is an affine warp of the source image (`cv2.warpAffine`, bilinear, borders
 replicated) by a 3×3 source→input matrix in the continuous pixel coordinates of
@@ -33,15 +33,16 @@ RESAMPLING = "cv2.warpAffine bilinear, border replicate, half-pixel centres"
 
 
 def letterbox_matrix(box: Letterbox, image_width: int, image_height: int) -> NDArray[np.float64]:
-    """3×3 matrix taking an `image_width`×`image_height` picture into `box`'s input square.
+    """3×3 matrix taking the `image_width`×`image_height` picture into `box`'s input square.
 
-    The picture may be a reduced decode (a JPEG draft) of the `box.width`×`box.height`
-    original; the matrix then scales each axis so the picture lands where the original would.
+    The picture is always decoded at full size (maskgrasp.imageio: no reduced-scale decode), so
+    it must be the `box.width`×`box.height` picture the letterbox was fitted to.
     """
-    # Exactly box.scale for a full decode, so training and serving build the same matrix.
-    scale_x = box.scale if image_width == box.width else box.scale * box.width / image_width
-    scale_y = box.scale if image_height == box.height else box.scale * box.height / image_height
-    return np.array([[scale_x, 0.0, box.pad_x], [0.0, scale_y, box.pad_y], [0.0, 0.0, 1.0]])
+    if (image_width, image_height) != (box.width, box.height):
+        raise ValueError(
+            f"a {image_width}x{image_height} picture for a letterbox of {box.width}x{box.height}"
+        )
+    return np.array([[box.scale, 0.0, box.pad_x], [0.0, box.scale, box.pad_y], [0.0, 0.0, 1.0]])
 
 
 def pixel_centre_warp(matrix: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -67,20 +68,11 @@ def normalise(pixels: FloatArray, mean: NDArray[Any], std: NDArray[Any]) -> Floa
 
 
 def model_input(
-    image: NDArray[Any],
-    size: int,
-    mean: NDArray[Any],
-    std: NDArray[Any],
-    original_size: tuple[int, int] | None = None,
+    image: NDArray[Any], size: int, mean: NDArray[Any], std: NDArray[Any]
 ) -> tuple[FloatArray, Letterbox]:
-    """RGB uint8 [H,W,3] → ([1,3,S,S] float32, the letterbox of the original image).
-
-    `original_size` (width, height) is the size answers are mapped back to when `image` is a
-    reduced decode of a larger picture; by default the image's own size.
-    """
+    """RGB uint8 [H,W,3] → ([1,3,S,S] float32, the letterbox of the image)."""
     height, width = image.shape[:2]
-    original_width, original_height = original_size or (width, height)
-    box = Letterbox.fit(original_width, original_height, size)
+    box = Letterbox.fit(width, height, size)
     pixels = warp_image(image, letterbox_matrix(box, width, height), size)
     return normalise(pixels, mean, std)[None], box  # [1,3,S,S]
 
