@@ -57,6 +57,17 @@ class ServedModel:
         self.presence_threshold = float(self.pipeline.card.calibration.presence_threshold)
         self.cache = PromptCache()
 
+    def describe(self) -> str:
+        """Which model this is, as its card says: name, version, graph precisions."""
+        card = self.pipeline.card
+        document = card.document
+        # export/image_int8.py records an int8 image encoder under "image_encoder".
+        image, text = document.get("image_encoder") or {}, document.get("text") or {}
+        return (
+            f"{card.name} {card.version} (image encoder {image.get('precision', 'fp32')}, "
+            f"text encoder {text.get('precision', 'fp32')})"
+        )
+
     def answer(self, image_bytes: bytes, prompts: Sequence[str]) -> list[Answer]:
         frame = self.pipeline.frame_from_bytes(image_bytes)
         query = Query(frame, list(prompts), RequestOptions(top_k=1))
