@@ -1,11 +1,14 @@
 #!/usr/bin/env bash
 # Build the runtime Docker image with podman and run it (no Docker engine needed).
 #
-#   scripts/container.sh build            # image maskgrasp:latest from ./Dockerfile
-#   scripts/container.sh run [PORT]       # detached container on 127.0.0.1:PORT (default 8000);
+#   scripts/container.sh build [cluster]  # image maskgrasp:latest from ./Dockerfile (or the
+#                                         # `cluster` target, Ray Serve, as maskgrasp:cluster)
+#   scripts/container.sh run [PORT] [cluster] [-e MASKGRASP_X=...] [-v DIR:/models:ro]
+#                                         # detached container on 127.0.0.1:PORT (default 8000);
 #                                         # prints the container name, waits for /healthz
 #   scripts/container.sh stop NAME        # stop and remove it
-#   scripts/container.sh size             # image size in bytes
+#   scripts/container.sh size [cluster]   # image size in bytes
+#   MASKGRASP_ONNXRUNTIME=onnxruntime-gpu scripts/container.sh build   # the GPU build argument
 #
 # Offline machines: there is no registry, so the FROM image (python:3.11-slim) is made locally
 # with debootstrap (Debian bookworm, Python 3.11) when podman does not have it, and Python
@@ -17,6 +20,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 IMAGE="${MASKGRASP_IMAGE:-maskgrasp:latest}"
+CLUSTER_IMAGE="${MASKGRASP_CLUSTER_IMAGE:-maskgrasp:cluster}"
+ONNXRUNTIME="${MASKGRASP_ONNXRUNTIME:-onnxruntime}"
+TARGET=""
 BASE_IMAGE="python:3.11-slim"
 PODMAN_FLAGS=(--runtime runc)
 LIMITS=(--ulimit nofile=1024:1024 --ulimit nproc=1024:1024)
@@ -45,13 +51,21 @@ ensure_base_image() {
 }
 
 ensure_wheelhouse() {
-  # Wheels for the serving extras only (no torch), for the image's Python 3.11 on x86_64.
-  # The requirement list is read from pyproject.toml, so it never drifts from [serve].
+  # Wheels for the serving extras (no torch; Ray only for the cluster target), for the image's
+  # Python 3.11 on x86_64. The requirement list is read from pyproject.toml, so it never drifts.
   mkdir -p wheelhouse
-  mapfile -t requirements < <("$PYTHON" - <<'PY'
+  mapfile -t requirements < <(TARGET="$TARGET" ONNXRUNTIME="$ONNXRUNTIME" "$PYTHON" - <<'PY'
+import os
 import tomllib
 project = tomllib.load(open("pyproject.toml", "rb"))["project"]
-print("\n".join(project["dependencies"] + project["optional-dependencies"]["serve"]))
+extras = project["optional-dependencies"]
+wanted = project["dependencies"] + extras["serve"]
+if os.environ["TARGET"] == "cluster":
+    wanted += extras["cluster"]
+if os.environ["ONNXRUNTIME"] != "onnxruntime":
+    pin = next(r for r in extras["serve"] if r.startswith("onnxruntime=="))
+    wanted.append(pin.replace("onnxruntime", os.environ["ONNXRUNTIME"], 1))
+print("\n".join(wanted))
 PY
 )
   "$PYTHON" -m pip download -q -d wheelhouse --only-binary=:all: \
@@ -63,19 +77,31 @@ PY
 
 case "${1:-}" in
   build)
+    [ "${2:-}" = cluster ] && TARGET=cluster
     ensure_base_image
-    build_args=()
+    build_args=(--build-arg "ONNXRUNTIME=$ONNXRUNTIME")
     if ! have_registry; then
       ensure_wheelhouse
-      build_args=(--build-arg WHEELHOUSE=1)
+      build_args+=(--build-arg WHEELHOUSE=1)
+    fi
+    if [ "$TARGET" = cluster ]; then
+      build_args+=(--target cluster)
+      IMAGE="$CLUSTER_IMAGE"
     fi
     podman build --format docker "${PODMAN_FLAGS[@]}" "${LIMITS[@]}" "${build_args[@]}" -t "$IMAGE" -f Dockerfile .
     ;;
   run)
     port="${2:-8000}"
+    shift $(( $# < 2 ? $# : 2 ))
+    extra=()
+    if [ "${1:-}" = cluster ]; then
+      # Ray keeps its object store in /dev/shm: podman's default 64 MB is too small.
+      IMAGE="$CLUSTER_IMAGE"; extra=(--shm-size 1g); shift
+    fi
     name="maskgrasp-$$-$port"
-    podman run "${PODMAN_FLAGS[@]}" "${LIMITS[@]}" -d --name "$name" -p "127.0.0.1:$port:8000" "$IMAGE" >/dev/null
-    for _ in $(seq 1 120); do
+    podman run "${PODMAN_FLAGS[@]}" "${LIMITS[@]}" -d --name "$name" -p "127.0.0.1:$port:8000" \
+      "${extra[@]}" "$@" "$IMAGE" >/dev/null
+    for _ in $(seq 1 360); do
       if "$PYTHON" -c "import urllib.request,sys; urllib.request.urlopen('http://127.0.0.1:$port/healthz', timeout=1)" 2>/dev/null; then
         echo "$name"
         exit 0
@@ -90,10 +116,11 @@ case "${1:-}" in
     podman rm -f "${2:?container name}" >/dev/null
     ;;
   size)
+    [ "${2:-}" = cluster ] && IMAGE="$CLUSTER_IMAGE"
     podman image inspect "$IMAGE" --format '{{.Size}}'
     ;;
   *)
-    sed -n '2,16p' "$0"
+    sed -n '2,20p' "$0"
     exit 2
     ;;
 esac
