@@ -83,17 +83,20 @@ def view_table(table: np.ndarray, homography: np.ndarray | None, beyond: np.ndar
 def expose(rng: np.random.Generator, image: np.ndarray) -> np.ndarray:
     """Lens blur, gamma, shot and read noise, colour noise: float 0..255 → uint8 RGB."""
     size = image.shape[0]
-    image = cv2.GaussianBlur(image, (0, 0), rng.uniform(0.4, 1.1))
+    frame = cv2.GaussianBlur(image.clip(0, 255).astype(np.uint8), (0, 0), rng.uniform(0.4, 1.1))
     gamma = rng.uniform(0.85, 1.15)
-    curve = np.clip(255.0 * (np.arange(256) / 255.0) ** gamma + 0.5, 0, 255).astype(np.uint8)
-    image = cv2.LUT(image.clip(0, 255).astype(np.uint8), curve).astype(np.float32)
+    levels = np.arange(256) / 255.0
+    frame = cv2.LUT(frame, np.clip(255.0 * levels**gamma + 0.5, 0, 255).astype(np.uint8))
+    # Shot noise grows with the square root of the signal, read noise does not: one table.
     read, shot = rng.uniform(1.0, 4.0), rng.uniform(0.0, 0.06)
-    luminance = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
-    sigma = np.sqrt(read**2 + shot * luminance)
-    noise = sigma * rng.standard_normal((size, size), dtype=np.float32)
+    sigma = np.sqrt(read**2 + shot * 255.0 * levels).astype(np.float32)
+    noise = sigma[cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY)]
+    noise *= rng.standard_normal((size, size), dtype=np.float32)
     coarse = rng.uniform(0.0, 2.5) * rng.standard_normal(
         (size // 2, size // 2, 3), dtype=np.float32
     )
-    noise = noise[..., None] + cv2.resize(coarse, (size, size), interpolation=cv2.INTER_NEAREST)
-    image += noise
-    return image.clip(0, 255).astype(np.uint8)
+    chroma = cv2.resize(coarse, (size, size), interpolation=cv2.INTER_NEAREST)
+    exposed = frame.astype(np.float32)
+    exposed += noise[..., None]
+    exposed += chroma
+    return exposed.clip(0, 255).astype(np.uint8)
