@@ -131,6 +131,7 @@ class PromptOutcome:
     present: bool
     agree: bool  # frame (JPEG) top-1 matches the reference top-1
     agree_png_frame: bool  # the same frame sent as PNG
+    agree_jpeg_png: bool  # the frame as JPEG against the frame as PNG (same pixels before JPEG)
     success_reference: bool
     success_frame: bool
     success_png_frame: bool
@@ -170,6 +171,7 @@ def measure_scene(
                 present=present,
                 agree=same_grasp(jpg_top1, ref.top1),
                 agree_png_frame=same_grasp(png_top1, ref.top1),
+                agree_jpeg_png=same_grasp(jpg_top1, png_top1),
                 success_reference=succeeds(ref.top1, targets),
                 success_frame=succeeds(jpg_top1, targets),
                 success_png_frame=succeeds(png_top1, targets),
@@ -194,6 +196,7 @@ def summarise(outcomes: list[PromptOutcome]) -> dict[str, Any]:
     for field in (
         "agree",
         "agree_png_frame",
+        "agree_jpeg_png",
         "success_reference",
         "success_frame",
         "success_png_frame",
@@ -271,14 +274,16 @@ def _show(entry: dict[str, Any]) -> str:
 def table_lines(report: dict[str, Any]) -> list[str]:
     lines = [
         "| split | present prompts | agreement (frame as sent) | agreement (same frame as PNG) "
-        "| top-1 success, 416² PNG | top-1 success, frame as sent | found / not found agreement |",
-        "|---|---|---|---|---|---|---|",
+        "| frame as sent vs as PNG | top-1 success, 416² PNG | top-1 success, frame as sent "
+        "| found / not found agreement |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for split, summary in report["splits"].items():
         lines.append(
             f"| {split} | {summary['n_present']} | {_show(summary['agree'])} "
-            f"| {_show(summary['agree_png_frame'])} | {_show(summary['success_reference'])} "
-            f"| {_show(summary['success_frame'])} | {_show(summary['presence_agree'])} |"
+            f"| {_show(summary['agree_png_frame'])} | {_show(summary['agree_jpeg_png'])} "
+            f"| {_show(summary['success_reference'])} | {_show(summary['success_frame'])} "
+            f"| {_show(summary['presence_agree'])} |"
         )
     return lines
 
@@ -302,7 +307,8 @@ def render_section(report: dict[str, Any]) -> str:
         f"colour and sent as {sent} through the service's pipeline (bench/served.py); its "
         "top-1 grasp, mapped back to 416² pixels, is compared with the top-1 of the 416² "
         "picture sent as PNG by the official criterion (angle ≤ 30°, IoU > 0.25). Agreement is "
-        "over present prompts, the found / not found agreement over all prompts at the "
+        'over present prompts ("frame as sent vs as PNG": the two encodings of the same '
+        "frame against each other), the found / not found agreement over all prompts at the "
         "shipped threshold (the top-1 is taken with the presence gate open). Target: "
         "agreement ≥ 0.90. Brackets: 95% bootstrap intervals.",
         "",

@@ -78,6 +78,7 @@ def _outcome(present: bool, agree: bool, found: tuple[bool, bool]) -> PromptOutc
         present=present,
         agree=agree,
         agree_png_frame=agree,
+        agree_jpeg_png=True,
         success_reference=agree,
         success_frame=False,
         success_png_frame=False,
@@ -98,6 +99,7 @@ def test_summary_counts_present_prompts_only_for_agreement() -> None:
     assert summary["n_present"] == 3 and summary["n_prompts"] == 4
     assert summary["agree"]["rate"] == pytest.approx(2 / 3)
     assert summary["success_frame"]["rate"] == 0.0
+    assert summary["agree_jpeg_png"]["rate"] == 1.0
     assert summary["presence_agree"]["rate"] == pytest.approx(2 / 4)
 
 
@@ -108,6 +110,7 @@ def test_identity_frame_agrees_everywhere(tiny_model_dir: Path, tiny_benchmark: 
         assert summary["n_present"] > 0
         assert summary["agree"]["rate"] == 1.0
         assert summary["agree_png_frame"]["rate"] == 1.0
+        assert summary["agree_jpeg_png"]["rate"] == 1.0
         assert summary["presence_agree"]["rate"] == 1.0
         assert summary["success_frame"] == summary["success_reference"]
 
@@ -141,7 +144,7 @@ def test_cli_writes_the_report(tiny_model_dir: Path, tiny_benchmark: Path, tmp_p
         timeout=300,
         check=True,
     )
-    assert "agreement (JPEG frame)" in completed.stdout
+    assert "agreement (frame as sent)" in completed.stdout
     report = json.loads(out.read_text())
     assert report["frame"] == {"resized": 480, "width": 640, "height": 480, "jpeg_quality": 85}
     assert report["limit_per_split"] == 6 and "--limit 6" in report["generated_by"]
@@ -149,7 +152,8 @@ def test_cli_writes_the_report(tiny_model_dir: Path, tiny_benchmark: Path, tmp_p
     assert seen["n_prompts"] == 6 and unseen["n_prompts"] == 6 and pooled["n_prompts"] == 12
     assert pooled["n_present"] == seen["n_present"] + unseen["n_present"] > 0
     for summary in (seen, unseen, pooled):
-        for name in ("agree", "agree_png_frame", "success_reference", "success_frame"):
+        names = ("agree", "agree_png_frame", "agree_jpeg_png", "success_reference", "success_frame")
+        for name in names:
             rate, (low, high) = summary[name]["rate"], summary[name]["ci95"]
             assert 0.0 <= low <= rate <= high <= 1.0
     assert 0.0 <= report["H_reference"] <= 1.0
