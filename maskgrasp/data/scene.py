@@ -34,7 +34,7 @@ from maskgrasp.data.render import background, composite_objects, rasterize
 from maskgrasp.data.shapes import PlacedObject, place
 from maskgrasp.geometry import corners
 
-GENERATOR_V1 = "maskgrasp-synth-1.1.0"  # benchmark v1: frozen (tests/test_data_frozen_v1.py)
+GENERATOR_V1 = "maskgrasp-synth-1.1.0"  # benchmark v1: frozen (tests/test_data_frozen.py)
 GENERATOR_V2 = "maskgrasp-synth-2.0.0"  # maskgrasp.data.scene_v2
 GENERATORS = (GENERATOR_V1, GENERATOR_V2)
 GENERATOR_VERSION = GENERATOR_V2  # what generate_scene renders when no version is given
