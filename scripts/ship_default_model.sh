@@ -26,7 +26,8 @@ python -m export.image_int8 --model models/default --calibration-data data/bench
   --out build/default_int8
 set +e
 python -m bench.quantization --reference-model models/default --model build/default_int8 \
-  --data data/bench_v1/test --json results/image_int8.json --require-rule
+  --data data/bench_v1/test ${IMAGE_INT8_LIMIT:+--limit "$IMAGE_INT8_LIMIT"} \
+  --json results/image_int8.json --require-rule
 verdict=$?
 set -e
 case "$verdict" in
