@@ -120,8 +120,6 @@ def proposal_loss(
     size_reference: float,
     sigma_cells: float = 1.0,
     focal_gamma: float = 2.0,
-    regression_radius_cells: float = 1.0,
-    scale_aware: bool = False,
 ) -> dict[str, torch.Tensor]:
     """Dense graspability + regression against every grasp of every object in the scene."""
     batch, _, height, width = pred_dense.shape
@@ -139,7 +137,7 @@ def proposal_loss(
     probability = torch.sigmoid(logits)
     focal = F.binary_cross_entropy_with_logits(logits, heat, reduction="none")
     focal = focal * (probability - heat).abs().pow(focal_gamma)
-    regressed = nearest_squared < regression_radius_cells**2  # within the radius of a centre
+    regressed = heat > math.exp(-0.5)  # within one cell of a grasp centre
     normaliser = regressed.sum().clamp(min=1).to(focal.dtype)
     loss_heat = focal.sum() / normaliser
 
@@ -147,26 +145,7 @@ def proposal_loss(
     targets = _rect_regression_targets(gt_nearest, centres[None], stride, size_reference)
     channels = [OFFSET_X, OFFSET_Y, LOG_W, LOG_H, SIN_2T, COS_2T]
     predicted = pred_dense[:, channels].flatten(2).transpose(1, 2)  # [B,HW,6]
-    if scale_aware:
-        error = (predicted[..., :2] - targets[..., :2]) * stride  # [B,HW,2] pixels
-        angle = gt_nearest[..., 4]
-        along_w = (
-            error[..., 0] * torch.cos(angle) - error[..., 1] * torch.sin(angle)
-        ) / gt_nearest[..., 2].clamp(min=1.0)
-        along_h = (
-            error[..., 0] * torch.sin(angle) + error[..., 1] * torch.cos(angle)
-        ) / gt_nearest[..., 3].clamp(min=1.0)
-        relative = torch.stack([along_w, along_h], -1)
-        offset = (
-            F.smooth_l1_loss(relative, torch.zeros_like(relative), reduction="none", beta=0.1).sum(
-                -1
-            )
-            * 4.0
-        )
-        rest = F.smooth_l1_loss(predicted[..., 2:], targets[..., 2:], reduction="none").sum(-1)
-        regression = offset + rest
-    else:
-        regression = F.smooth_l1_loss(predicted, targets, reduction="none").sum(-1)  # [B,HW]
+    regression = F.smooth_l1_loss(predicted, targets, reduction="none").sum(-1)  # [B,HW]
     loss_regression = (regression * regressed).sum() / normaliser
     return {"loss": loss_heat + loss_regression, "heat": loss_heat, "box": loss_regression}
 
