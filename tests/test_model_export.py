@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
+import pytest
 import torch
 from torch import nn
 
@@ -58,9 +59,11 @@ def session(path: Path) -> ort.InferenceSession:
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 
-def test_encode_image_and_decode_match_onnxruntime(tmp_path: Path) -> None:
+@pytest.mark.parametrize("proposal_version", [1, 2])
+def test_encode_image_and_decode_match_onnxruntime(tmp_path: Path, proposal_version: int) -> None:
     torch.manual_seed(0)
     config = MaskGraspConfig(
+        proposal_version=proposal_version,
         input_size=96,
         num_proposals=24,
         proposal_channels=16,

@@ -15,7 +15,7 @@ from maskgrasp.losses import maskgrasp_losses
 from maskgrasp.model.backbone import Backbone
 from maskgrasp.model.config import MaskGraspConfig
 from maskgrasp.model.maskgrasp import MaskGrasp
-from maskgrasp.model.proposal_head import select_proposals
+from maskgrasp.model.proposal_head import select_distinct_proposals, select_proposals
 from maskgrasp.model.registry import build_model, count_parameters
 from maskgrasp.model.roi import rectangle_sample_points, sample_rectangles
 
@@ -187,3 +187,56 @@ def test_select_proposals_prefers_local_peaks() -> None:
     indices, values = select_proposals(logits, 2)
     assert indices.tolist() == [[1 * 6 + 1, 4 * 6 + 4]]
     torch.testing.assert_close(values, torch.tensor([[3.0, 1.0]]))
+
+
+def _two_grasps_in_adjacent_cells(second_x: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """A 6x6 map (stride 4): a strong cell (1, 1) and its weaker neighbour (1, 2)."""
+    logits = torch.full((1, 6, 6), -5.0)
+    logits[0, 1, 1], logits[0, 1, 2] = 3.0, 2.9
+    rects = torch.zeros(1, 6, 6, 5)
+    rects[..., 2], rects[..., 3] = 8.0, 4.0  # opening 8 px along x (angle 0), jaw 4 px
+    rects[..., 0] = torch.arange(6.0).view(1, 1, 6) * 4 + 2  # each cell predicts its centre
+    rects[..., 1] = torch.arange(6.0).view(1, 6, 1) * 4 + 2
+    rects[0, 1, 1, :2] = torch.tensor([7.0, 6.0])
+    rects[0, 1, 2, :2] = torch.tensor([second_x, 6.0])
+    return logits, rects
+
+
+def test_distinct_proposals_keep_a_neighbour_that_predicts_another_grasp() -> None:
+    logits, rects = _two_grasps_in_adjacent_cells(second_x=12.0)  # 5 px away: another grasp
+    indices, values = select_distinct_proposals(logits, rects, 2, tolerance=0.35)
+    assert indices.tolist() == [[1 * 6 + 1, 1 * 6 + 2]]
+    torch.testing.assert_close(values, torch.tensor([[3.0, 2.9]]))
+    # The 3x3 peak rule drops it, whatever it predicts.
+    assert 1 * 6 + 2 not in select_proposals(logits, 2)[0].tolist()[0]
+
+
+def test_distinct_proposals_drop_a_neighbour_that_predicts_the_same_grasp() -> None:
+    logits, rects = _two_grasps_in_adjacent_cells(second_x=8.0)  # 1 px: the same grasp
+    indices, _ = select_distinct_proposals(logits, rects, 2, tolerance=0.35)
+    assert 1 * 6 + 2 not in indices.tolist()[0]
+    assert 1 * 6 + 1 in indices.tolist()[0]
+    turned = rects.clone()
+    turned[0, 1, 2, 4] = math.radians(45.0)  # same centre, angle 45° away: another grasp
+    indices, _ = select_distinct_proposals(logits, turned, 2, tolerance=0.35)
+    assert indices.tolist() == [[1 * 6 + 1, 1 * 6 + 2]]
+
+
+def test_proposal_version_changes_selection_only(batch: dict) -> None:
+    old = MaskGrasp(small_config()).eval()
+    new = MaskGrasp(small_config(proposal_version=2)).eval()
+    assert old.state_dict().keys() == new.state_dict().keys()
+    new.load_state_dict(old.state_dict())  # the same weights serve either rule
+    # A checkpoint's config from before the field existed reads back as version 1.
+    fields = ("proposal_version", "proposal_duplicate_tolerance")
+    saved = {k: v for k, v in old.config.to_dict().items() if k not in fields}
+    assert MaskGraspConfig.from_dict(saved).proposal_version == 1
+    tokens, mask = text_inputs(4)
+    with torch.no_grad():
+        outputs = new(batch["image"], tokens, mask)
+        dense = outputs["pred_dense"]
+        torch.testing.assert_close(dense, old(batch["image"], tokens, mask)["pred_dense"])
+    assert outputs["pred_rects"].shape == (4, 16, 5)
+    assert all(torch.isfinite(v).all() for v in outputs.values() if v.is_floating_point())
+    cells = outputs["proposal_cells"]
+    assert (cells[:, 1:] > cells[:, :-1]).all()  # distinct cells, spatial order

@@ -32,6 +32,13 @@ class MaskGraspConfig:
     # Channels of the segmentation features F^seg and size of the instance embedding.
     segmentation_channels: int = 64
     instance_embedding_dim: int = 8
+    # How the top-M proposals are picked from the dense map (docs/architecture.md, "Proposals"):
+    # 1 = 3x3 local peaks of the graspability logit (a cell next to a stronger one is dropped,
+    # which loses neighbouring grasps closer than ~2 cells); 2 = a cell is dropped only when a
+    # stronger neighbour predicts the same grasp (centre within `proposal_duplicate_tolerance`
+    # of its opening and jaw, angle within 30 degrees). Same weights either way.
+    proposal_version: int = 1
+    proposal_duplicate_tolerance: float = 0.35
     # Number of grasp proposals M kept in-graph (local-peak test + top-k).
     num_proposals: int = 64
     # Reference length (pixels) for the log-width / log-height regression.

@@ -24,14 +24,7 @@ from torch import nn
 from maskgrasp.model.attention import MaskGuidedAttention
 from maskgrasp.model.backbone import TAP_CHANNELS, Backbone
 from maskgrasp.model.config import MaskGraspConfig
-from maskgrasp.model.proposal_head import (
-    GRASPABILITY,
-    ProposalHead,
-    cell_centres,
-    decode_dense_rects,
-    gather_cells,
-    select_proposals,
-)
+from maskgrasp.model.proposal_head import ProposalHead, cell_centres
 from maskgrasp.model.roi import sample_rectangles
 from maskgrasp.model.scoring_head import ScoringHead
 from maskgrasp.model.segmentation_head import SegmentationHead
@@ -132,9 +125,10 @@ class MaskGrasp(nn.Module):
         config = self.config
         taps = frozen.taps
         proposal_features, dense = self.proposal_head(taps)  # [B,Cp,Hf,Wf], [B,7,Hf,Wf]
-        dense_rects = decode_dense_rects(dense, config.feature_stride, config.size_reference)
-        cells, proposal_logits = select_proposals(dense[:, GRASPABILITY], config.num_proposals)
-        proposal_rects = gather_cells(dense_rects, cells)  # [B,M,5]
+        # [B,M,5], [B,M], [B,M]: top-M cells (config.proposal_version says how), spatial order
+        proposal_rects, proposal_logits, cells = self.proposal_head.propose(
+            dense, config.num_proposals
+        )
 
         # Token geometry and sampling positions carry no gradient back into the boxes:
         # the scorer must rank proposals, not move them.

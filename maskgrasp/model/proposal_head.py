@@ -96,6 +96,20 @@ class ProposalHead(nn.Module):
         dense = self.predict(features)  # [B,7,Hf,Wf]
         return features, dense
 
+    def propose(
+        self, dense: torch.Tensor, num_proposals: int
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Dense map [B,7,Hf,Wf] -> (rects [B,M,5], logits [B,M], cells [B,M]) in spatial order."""
+        config = self.config
+        rects = decode_dense_rects(dense, config.feature_stride, config.size_reference)
+        if config.proposal_version == 1:
+            cells, logits = select_proposals(dense[:, GRASPABILITY], num_proposals)
+        else:
+            cells, logits = select_distinct_proposals(
+                dense[:, GRASPABILITY], rects, num_proposals, config.proposal_duplicate_tolerance
+            )
+        return gather_cells(rects, cells), logits, cells  # [B,M,5], [B,M], [B,M]
+
 
 def cell_centres(height: int, width: int, stride: int, like: torch.Tensor) -> torch.Tensor:
     """Pixel centres of the cells: [2,Hf,Wf] (x, y)."""
@@ -135,6 +149,47 @@ def select_proposals(
     # Spatial order, not score order: near-tied logits then cannot swap two proposals between
     # backends (torch vs onnxruntime differ by ~1e-6); only the M-th place stays sensitive.
     indices = torch.sort(indices, dim=1).values
+    return indices, torch.gather(flat_logits, 1, indices)
+
+
+def duplicate_cells(logits: torch.Tensor, rects: torch.Tensor, tolerance: float) -> torch.Tensor:
+    """[B,Hf,Wf] logits, [B,Hf,Wf,5] rects -> [B,Hf,Wf] True where a neighbour says it better.
+
+    A cell is a duplicate when one of its 8 neighbours has a higher logit and predicts the same
+    grasp: centre within `tolerance` of this cell's opening and jaw along its axes, angle
+    within 30° (cos 2Δθ > 1/2). Adjacent cells that predict different grasps both stay.
+    """
+    height, width = logits.shape[-2:]
+    padded_logits = F.pad(logits, (1, 1, 1, 1), value=float("-inf"))  # [B,Hf+2,Wf+2]
+    padded_rects = F.pad(rects.permute(0, 3, 1, 2), (1, 1, 1, 1))  # [B,5,Hf+2,Wf+2]
+    x, y, w, h, angle = rects.unbind(-1)  # [B,Hf,Wf] each
+    cos, sin = torch.cos(angle), torch.sin(angle)
+    cos_2, sin_2 = torch.cos(2.0 * angle), torch.sin(2.0 * angle)
+    duplicate = torch.zeros_like(logits, dtype=torch.bool)
+    for dy, dx in ((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx):
+        rows, columns = slice(1 + dy, 1 + dy + height), slice(1 + dx, 1 + dx + width)
+        other_logits = padded_logits[:, rows, columns]  # [B,Hf,Wf]
+        other = padded_rects[:, :, rows, columns]  # [B,5,Hf,Wf]
+        shift_x, shift_y = other[:, 0] - x, other[:, 1] - y
+        along_w = (shift_x * cos - shift_y * sin).abs() < tolerance * w
+        along_h = (shift_x * sin + shift_y * cos).abs() < tolerance * h
+        similar_angle = torch.cos(2.0 * other[:, 4]) * cos_2 + torch.sin(2.0 * other[:, 4]) * sin_2
+        same_grasp = along_w & along_h & (similar_angle > 0.5)
+        duplicate = duplicate | (same_grasp & (other_logits > logits))
+    return duplicate
+
+
+def select_distinct_proposals(
+    graspability_logits: torch.Tensor, rects: torch.Tensor, num_proposals: int, tolerance: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Like select_proposals, but a cell yields only to a neighbour predicting the same grasp."""
+    batch = graspability_logits.shape[0]
+    flat_logits = graspability_logits.reshape(batch, -1)  # [B,Hf*Wf]
+    duplicate = duplicate_cells(graspability_logits, rects, tolerance).reshape(batch, -1)
+    spread = flat_logits.max(1, keepdim=True).values - flat_logits.min(1, keepdim=True).values
+    ranked = torch.where(duplicate, flat_logits - spread - 1.0, flat_logits)
+    _, indices = torch.topk(ranked, num_proposals, dim=1)  # [B,M]
+    indices = torch.sort(indices, dim=1).values  # spatial order, as select_proposals
     return indices, torch.gather(flat_logits, 1, indices)
 
 
