@@ -38,10 +38,10 @@ THRESHOLDS = {
     "oracle_object_random_grasp_success": ("<=", 0.30),
 }
 V2_THRESHOLDS = {
-    "prompts": (">=", 2000),
     "fraction_relational_prompts": (">=", 0.10),
     "fraction_description_prompts": (">=", 0.08),
 }
+V2_TEST_THRESHOLDS = {"prompts": (">=", 2000)}  # each test split (seen, unseen)
 # A Seen-split folder (training and the Seen test) never says an Unseen category's words.
 V2_SEEN_THRESHOLDS = {"prompts_saying_unseen_words": ("<=", 0)}
 
@@ -214,6 +214,8 @@ def failed_thresholds(stats: dict) -> list[str]:
     thresholds = dict(THRESHOLDS)
     if stats.get("generator_version") == GENERATOR_V2:
         thresholds.update(V2_THRESHOLDS)
+        if stats.get("split") in ("seen", "unseen"):
+            thresholds.update(V2_TEST_THRESHOLDS)
         if stats.get("split") == "seen":
             thresholds.update(V2_SEEN_THRESHOLDS)
     failures = []
