@@ -6,8 +6,8 @@ OpenCV, so nothing is downloaded and skimage itself is never imported. Textures 
 gravel, grass, the moon's regolith as concrete, the wooden table of ``coffee.png``, a stained
 tissue section as patterned cloth, the Hubble deep field as dark stone) become table tops:
 a random crop, turn, mirror and scale, and grey ones a random material colour. Scene photos
-(a garage, a street, a launch pad, ...) fill what a tilted camera sees beyond the table's far
-edge; printed pages lie on some tables as flat clutter. Bins are drawn on the table top.
+(a park, a launch pad, a cat, a brick wall) fill what a tilted camera sees beyond the table's far
+edge; a handwritten page lies on some tables as flat clutter. Bins are drawn on the table top.
 
 Run ``python -m maskgrasp.data.backgrounds OUT.png`` for a sheet of tables.
 """
@@ -34,11 +34,11 @@ TABLE_PHOTOS: dict[str, tuple[str, bool]] = {
     "patterned cloth": ("ihc.png", False),
     "dark stone": ("hubble_deep_field.jpg", False),
 }
-BACKDROP_PHOTOS = (
-    "motorcycle_left.png", "motorcycle_right.png", "camera.png", "rocket.jpg",
-    "astronaut.png", "chelsea.png", "coffee.png",
-)  # fmt: skip
-PAPER_PHOTOS = ("page.png", "text.png")
+# Photos that show none of the categories (coffee.png's cup and spoon, the garage's cardboard
+# boxes would be unlabelled objects a prompt may name).
+BACKDROP_PHOTOS = ("camera.png", "rocket.jpg", "astronaut.png", "chelsea.png", "brick.png")
+# Not page.png: its printed text says "markers", an Unseen category's name.
+PAPER_PHOTOS = ("text.png",)
 # Material colours for grey textures (RGB): stone, terracotta, paint, ...
 MATERIALS = np.array(
     [[200, 190, 175], [170, 90, 60], [120, 120, 125], [215, 210, 200], [90, 110, 80],
@@ -120,7 +120,7 @@ def backdrop(rng: np.random.Generator, size: int) -> np.ndarray:
 
 
 def lay_paper(rng: np.random.Generator, table: np.ndarray) -> None:
-    """A printed page lying flat on the table (clutter nobody asks for), drawn in place."""
+    """A handwritten page lying flat on the table (clutter nobody asks for), drawn in place."""
     size = table.shape[0]
     page = _crop(rng, photo(str(rng.choice(PAPER_PHOTOS))), 110, 85)
     centre = rng.uniform(0.15 * size, 0.85 * size, size=2)
