@@ -38,10 +38,11 @@ for _ in $(seq 1 240); do
 done
 curl -sf "http://127.0.0.1:$port/readyz" >/dev/null || { tail -30 "$out/server.log"; exit 1; }
 
-# CPU seconds (user + system) of a process and all its descendants, from /proc.
+# CPU seconds (user + system) of a process and all its descendants, from /proc, as JSON:
+# {"total": s, "by_process": {title: s}} (Ray names its processes: ray::ProxyActor, ...).
 cpu_tree() {
   $PY - "$1" <<'PY'
-import os, sys
+import json, os, sys
 root = int(sys.argv[1])
 children: dict[int, list[int]] = {}
 ticks: dict[int, int] = {}
@@ -54,12 +55,23 @@ for entry in os.listdir("/proc"):
         continue
     children.setdefault(int(fields[1]), []).append(int(entry))
     ticks[int(entry)] = int(fields[11]) + int(fields[12])
-total, stack = 0, [root]
+by_process: dict[str, float] = {}
+stack = [root]
 while stack:
     pid = stack.pop()
-    total += ticks.get(pid, 0)
+    try:
+        title = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")[0].decode().strip()
+    except OSError:
+        title = "?"
+    # Ray titles a worker by what it runs, method included ("ray::ProxyActor.receive..."): keep
+    # the actor, so one process keeps one key between snapshots.
+    if title.startswith("ray::"):
+        title = title.split(".")[0]
+    else:
+        title = os.path.basename(title.split()[0]) if title else "?"
+    by_process[title] = by_process.get(title, 0.0) + ticks.get(pid, 0) / os.sysconf("SC_CLK_TCK")
     stack.extend(children.get(pid, []))
-print(total / os.sysconf("SC_CLK_TCK"))
+print(json.dumps({"total": sum(by_process.values()), "by_process": by_process}))
 PY
 }
 
@@ -69,27 +81,38 @@ sleep 5  # let start-up work settle before counting
 idle_before="$(cpu_tree $server)"
 sleep 10
 before="$(cpu_tree $server)"
-idle_cpu_per_s="$($PY -c "print(($before - $idle_before) / 10)")"
 started="$(date +%s.%N)"
 nice -n 5 $PY -m bench.load --url "http://127.0.0.1:$port" --prompts cached \
   --concurrency 1,2,4,8 --requests "$requests" --multi-prompt '' --out "$out" | tee "$out/bench.txt"
 after="$(cpu_tree $server)"
 ended="$(date +%s.%N)"
 # bench.load sends 5 warm-up requests first; they count with the measured ones.
-$PY - "$mode" "$before" "$after" "$started" "$ended" "$requests" "$out" "$idle_cpu_per_s" <<'PY'
+$PY - "$mode" "$idle_before" "$before" "$after" "$started" "$ended" "$requests" "$out" <<'PY'
 import json, sys
-mode, before, after, started, ended, requests, out, idle = sys.argv[1:]
+mode, idle_before, before, after, started, ended, requests, out = sys.argv[1:]
+idle_before, before, after = (json.loads(x) for x in (idle_before, before, after))
 sent = 4 * int(requests) + 5  # four concurrency levels
 wall = float(ended) - float(started)
-cpu = float(after) - float(before)
-own = cpu - float(idle) * wall
+
+
+def own_ms(key: str | None) -> float:
+    """CPU ms per request of one process kind (or all), less its idle rate over the load."""
+    def get(snapshot: dict, k: str | None) -> float:
+        return snapshot["total"] if k is None else snapshot["by_process"].get(k, 0.0)
+    idle_rate = (get(before, key) - get(idle_before, key)) / 10
+    return 1000 * (get(after, key) - get(before, key) - idle_rate * wall) / sent
+
+
 figures = {
     "mode": mode,
     "requests_sent": sent,
     "wall_s": round(wall, 1),
-    "server_cpu_s": round(cpu, 2),
-    "idle_cpu_cores": round(float(idle), 3),
-    "cpu_ms_per_request": round(1000 * own / sent, 1),
+    "server_cpu_s": round(after["total"] - before["total"], 2),
+    "idle_cpu_cores": round((before["total"] - idle_before["total"]) / 10, 3),
+    "cpu_ms_per_request": round(own_ms(None), 1),
+    "cpu_ms_per_request_by_process": {
+        key: round(own_ms(key), 1) for key in after["by_process"] if abs(own_ms(key)) >= 0.1
+    },
 }
 json.dump(figures, open(f"{out}/cpu.json", "w"), indent=2)
 print(json.dumps(figures))

@@ -54,7 +54,8 @@ class Cluster:
                     title = (entry / "cmdline").read_bytes().split(b"\0")[0].decode().strip()
                 except OSError:
                     continue
-                if title == ENGINE_PROCESS_TITLE:
+                # While it runs a method Ray appends it: "...EngineReplica.handle_request".
+                if title.split(".")[0] == ENGINE_PROCESS_TITLE:
                     pids.add(int(entry.name))
         return pids
 
