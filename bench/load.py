@@ -4,7 +4,7 @@ One command, a server it starts itself and every figure the targets ask for:
 
     python -m bench.load --spawn --direct-model models/default          # sweep + multi-prompt
     python -m bench.load --spawn --direct-model models/default --prompts cached \
-        --concurrency 1,8 --multi-prompt '' --batching-off-baseline      # the serving goals
+        --concurrency 1,8 --multi-prompt '' --compare-window 5          # the serving goals
     python -m bench.load --spawn --overload --concurrency 160           # load shedding
     python -m bench.load --url http://127.0.0.1:8000 --rate 5 --duration 20   # open loop
 
@@ -16,8 +16,9 @@ times the model through maskgrasp.pipeline as the service sets it up (batch-1 im
 grasp decoder, default threads, spinning off), before the server starts and after it stops,
 and prints the figures the targets ask for: serving efficiency = requests/s at concurrency 8
 (cached prompt, 640×480 JPEG) × that model time (goal ≥ 0.9), and overhead = client p50 at
-concurrency 1 − model time (goal ≤ 4 ms). `--batching-off-baseline` reruns the load with
-MASKGRASP_BATCH_WINDOW_MS=0 and prints batching-on / batching-off p50 at concurrency 1.
+concurrency 1 − model time (goal ≤ 4 ms). `--compare-window MS` reruns the load with dynamic
+batching on (MASKGRASP_BATCH_WINDOW_MS=MS) and prints its c=1 p50 over the default run's and
+its c=8 efficiency.
 Writes load.json, load.md and load.png to `--out` (default results/load/).
 
 The overload burst sends each request on its own connection with a minimal HTTP/1.1 client
@@ -348,15 +349,15 @@ def serving_figures(report: dict[str, Any]) -> dict[str, float]:
         figures["overhead_ms_c1"] = single["p50_ms"] - model_ms
     if eight and eight["throughput_rps"]:
         figures["serving_efficiency_c8"] = eight["throughput_rps"] * model_ms / 1000.0
-    baseline = report.get("batching_off")
-    if baseline and single and single["p50_ms"]:
-        off = level_of(baseline, 1)
-        if off and off["p50_ms"]:
-            figures["c1_p50_batching_on_over_off"] = single["p50_ms"] / off["p50_ms"]
-        off_eight = level_of(baseline, 8)
-        if off_eight and off_eight["throughput_rps"]:
-            figures["serving_efficiency_c8_batching_off"] = (
-                off_eight["throughput_rps"] * model_ms / 1000.0
+    other = report.get("window_run")
+    if other and single and single["p50_ms"]:
+        other_single = level_of(other, 1)
+        if other_single and other_single["p50_ms"]:
+            figures["c1_p50_window_run_over_default"] = other_single["p50_ms"] / single["p50_ms"]
+        other_eight = level_of(other, 8)
+        if other_eight and other_eight["throughput_rps"]:
+            figures["serving_efficiency_c8_window_run"] = (
+                other_eight["throughput_rps"] * model_ms / 1000.0
             )
     return figures
 
@@ -462,16 +463,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "print serving efficiency and overhead",
     )
     parser.add_argument(
-        "--batching-off-baseline",
-        action="store_true",
-        help="with --spawn: rerun the load on a server with MASKGRASP_BATCH_WINDOW_MS=0",
+        "--compare-window",
+        type=float,
+        metavar="MS",
+        help="with --spawn: rerun the load with MASKGRASP_BATCH_WINDOW_MS=MS (dynamic batching "
+        "on) and compare c=1 p50 and c=8 efficiency with the default run",
     )
     parser.add_argument("--out", type=Path, default=Path("results/load"))
     args = parser.parse_args(argv)
     if not args.url and not args.spawn:
         parser.error("give --url or --spawn")
-    if args.batching_off_baseline and not args.spawn:
-        parser.error("--batching-off-baseline needs --spawn")
+    if args.compare_window is not None and not args.spawn:
+        parser.error("--compare-window needs --spawn")
     return args
 
 
@@ -490,9 +493,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     before = direct_model_times(args.direct_model) if args.direct_model else None
     report = served(args, args.env)
-    if args.batching_off_baseline:
-        print("baseline: the same load with MASKGRASP_BATCH_WINDOW_MS=0 (batching off)")
-        report["batching_off"] = served(args, [*args.env, "MASKGRASP_BATCH_WINDOW_MS=0"])
+    if args.compare_window is not None:
+        window = f"MASKGRASP_BATCH_WINDOW_MS={args.compare_window:g}"
+        print(f"the same load again with {window}")
+        report["window_run"] = served(args, [*args.env, window])
+        report["window_run"]["batch_window_ms"] = args.compare_window
     if args.direct_model and before is not None:
         # Timed before the server started and after it stopped: the machine's load may drift.
         after = direct_model_times(args.direct_model)

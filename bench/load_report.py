@@ -63,11 +63,12 @@ def print_summary(report: dict[str, Any]) -> None:
         " (≥ 0.9)"
     )
     print(f"  overhead (client p50 at c=1 − model time) = {shown('overhead_ms_c1', 1)} ms (≤ 4)")
-    if "c1_p50_batching_on_over_off" in ratios:
+    if "window_run" in report:
+        window = report["window_run"].get("batch_window_ms")
         print(
-            "  c=1 p50 batching on / off = "
-            f"{shown('c1_p50_batching_on_over_off', 3)} (≤ 1.10); efficiency with batching off "
-            f"{shown('serving_efficiency_c8_batching_off')}"
+            f"  with a {window:g} ms batching window: c=1 p50 / the default run's = "
+            f"{shown('c1_p50_window_run_over_default', 3)} (≤ 1.10 when batching is on); "
+            f"serving efficiency {shown('serving_efficiency_c8_window_run')}"
         )
 
 

@@ -18,7 +18,9 @@ pipeline → engine → router.
   while more admitted requests are on their way it waits up to MASKGRASP_BATCH_WINDOW_MS for
   them, up to MASKGRASP_MAX_BATCH_SIZE requests, then one pipeline run (one image-encoder run
   over the frames, one decoder run over every frame × prompt row) serves them all. A lone
-  request never waits; a window of 0 runs every request alone. When a batch fails, each of its
+  request (nothing else admitted) never waits and is prepared and run in one thread hop; a
+  window of 0 (the default: batching does not pay on this 2-core CPU, service/settings.py)
+  runs every request alone, its decoding overlapping the previous request's model run. When a batch fails, each of its
   requests is rerun alone, so one bad request gets its 500 and its batch-mates their answers.
 """
 
@@ -72,12 +74,19 @@ class Outcome:
 
 
 @dataclass
-class Job:
-    """A prepared request waiting for (or in) a batch."""
+class Prepared:
+    """A request decoded, letterboxed and with its text embeddings: ready for the model."""
 
     query: Query
     text_cached: list[bool]
     timing_ms: dict[str, float]
+
+
+@dataclass
+class Job:
+    """A prepared request waiting for (or in) a batch."""
+
+    prepared: Prepared
     deadline: float
     future: asyncio.Future[Outcome]
 
@@ -188,6 +197,11 @@ class Engine:
     async def _run_admitted(self, query: GraspQuery, started: float, ticket: Ticket) -> Outcome:
         deadline = started + self.settings.request_timeout_s
         loop = asyncio.get_running_loop()
+        slots = self._ensure_batcher()
+        if self.admission.admitted <= 1 and not self._in_batches and not slots.locked():
+            # Alone: nothing to batch with, so prepare and run in one thread hop.
+            await slots.acquire()
+            return await self._run_alone(query, deadline, ticket, slots)
         try:
             prepared = loop.run_in_executor(self.prepare_pool, self.prepare, query)
         except RuntimeError:  # the pool is shutting down
@@ -198,10 +212,10 @@ class Engine:
         prepared.add_done_callback(lambda _: ticket.release())
         self.metrics.queued.inc()
         try:
-            query_prepared, cached, timing = await asyncio.wait_for(
+            ready = await asyncio.wait_for(
                 asyncio.shield(prepared), max(0.0, deadline - time.perf_counter())
             )
-            job = Job(query_prepared, cached, timing, deadline, loop.create_future())
+            job = Job(ready, deadline, loop.create_future())
             ticket.hold()
             job.future.add_done_callback(lambda _: ticket.release())
             self._enqueue(job)
@@ -214,9 +228,45 @@ class Engine:
         finally:
             self.metrics.queued.dec()
 
+    async def _run_alone(
+        self, query: GraspQuery, deadline: float, ticket: Ticket, slots: asyncio.Semaphore
+    ) -> Outcome:
+        loop = asyncio.get_running_loop()
+        self._in_batches += 1
+        try:
+            future = loop.run_in_executor(self.executor, self._prepare_and_infer, query)
+        except RuntimeError:  # the pool is shutting down
+            self._in_batches -= 1
+            slots.release()
+            raise ApiError(503, "not_ready", "the service is shutting down") from None
+        ticket.hold()
+
+        def thread_done(_: object) -> None:
+            self._in_batches -= 1
+            slots.release()
+            ticket.release()
+
+        future.add_done_callback(thread_done)
+        self.metrics.queued.inc()
+        try:
+            return await asyncio.wait_for(
+                asyncio.shield(future), max(0.0, deadline - time.perf_counter())
+            )
+        except TimeoutError:
+            self.metrics.rejected.labels("timeout").inc()
+            raise ApiError(504, "timeout", "the inference took too long") from None
+        finally:
+            self.metrics.queued.dec()
+
+    def _prepare_and_infer(self, query: GraspQuery) -> Outcome:
+        (answer,) = self._infer_batch([self.prepare(query)])
+        if isinstance(answer, ApiError):
+            raise answer
+        return answer
+
     # --- prepare (a pool thread) -------------------------------------------------------------
 
-    def prepare(self, query: GraspQuery) -> tuple[Query, list[bool], dict[str, float]]:
+    def prepare(self, query: GraspQuery) -> Prepared:
         """Decode, depth, letterbox and text embeddings of one request; 4xx as ApiError."""
         pipeline = self.pipeline
         if pipeline is None:
@@ -264,15 +314,23 @@ class Engine:
             DECODE: (decoded - started) * 1000.0,
             TEXT: (time.perf_counter() - decoded) * 1000.0,
         }
-        return Query(frame, list(query.prompts), options, embeddings), cached, timing
+        return Prepared(Query(frame, list(query.prompts), options, embeddings), cached, timing)
 
     # --- the batching queue (event loop) -----------------------------------------------------
 
-    def _enqueue(self, job: Job) -> None:
+    def _ensure_batcher(self) -> asyncio.Semaphore:
+        """The queue, model-run slots and batcher task of the running event loop."""
         if self._queue is None or self._batcher is None or self._batcher.done():
             self._queue = asyncio.Queue()
             self._slots = asyncio.Semaphore(self.settings.max_concurrent_inferences)
+            self._in_batches = 0
             self._batcher = asyncio.get_running_loop().create_task(self._batch_forever())
+        assert self._slots is not None
+        return self._slots
+
+    def _enqueue(self, job: Job) -> None:
+        self._ensure_batcher()
+        assert self._queue is not None
         self._queue.put_nowait(job)
 
     def _more_coming(self, queue: asyncio.Queue[Job], batch: list[Job]) -> bool:
@@ -310,7 +368,9 @@ class Engine:
                 continue
             self._in_batches += len(live)
             try:
-                future = loop.run_in_executor(self.executor, self._infer_batch, live)
+                future = loop.run_in_executor(
+                    self.executor, self._infer_batch, [job.prepared for job in live]
+                )
             except RuntimeError:  # the pool is shutting down
                 self._in_batches -= len(live)
                 slots.release()
@@ -343,7 +403,7 @@ class Engine:
 
     # --- the model run (an inference thread) -------------------------------------------------
 
-    def _infer_batch(self, jobs: list[Job]) -> list[Outcome | ApiError]:
+    def _infer_batch(self, jobs: list[Prepared]) -> list[Outcome | ApiError]:
         pipeline = self.pipeline
         assert pipeline is not None
         try:

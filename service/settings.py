@@ -78,7 +78,11 @@ class Settings(BaseSettings):
     # Dynamic batching: requests that arrive within the window share one image-encoder and
     # one decoder run, up to max_batch_size requests. The window is only waited on while more
     # admitted requests are on their way, so a lone request never waits; 0 turns batching off.
-    batch_window_ms: float = Field(default=5.0, ge=0.0, le=1000.0)
+    # Off by default: on this 2-core CPU a batch costs as much per frame as batch-1 runs (the
+    # image encoder's CPU time per frame does not drop), so batching only adds waiting; with
+    # it off, decoding overlaps the model and 8 clients get > 1 model time per request
+    # (README "Service performance"). Batching is for accelerators (MASKGRASP_PROVIDERS).
+    batch_window_ms: float = Field(default=0.0, ge=0.0, le=1000.0)
     max_batch_size: int = Field(default=8, ge=1, le=256, description="requests per model run")
 
     # Overload: model runs (batches) at most this many at once; beyond the queue answer 503 at once.

@@ -84,3 +84,45 @@ def test_overload_answers_only_200_or_503(tiny_model_dir: Path, tmp_path: Path) 
     summary = json.loads((out / "load.json").read_text())["overload_summary"]
     assert summary["only_200_or_503"]
     assert summary["errors_by_status"].get("503", 0) > 0, "a queue of 2 must shed a burst of 24"
+
+
+def test_serving_efficiency_overhead_and_window_comparison(
+    tiny_model_dir: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "serving"
+    done = run_load(
+        tiny_model_dir,
+        "--prompts",
+        "cached",
+        "--concurrency",
+        "1,8",
+        "--requests",
+        "8",
+        "--warmup",
+        "2",
+        "--multi-prompt",
+        "",
+        "--direct-model",
+        str(tiny_model_dir),
+        "--compare-window",
+        "20",
+        "--out",
+        str(out),
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    report = json.loads((out / "load.json").read_text())
+    ratios, direct = report["ratios"], report["direct_model"]
+    level_8 = next(lv for lv in report["levels"] if lv.get("concurrency") == 8)
+    level_1 = next(lv for lv in report["levels"] if lv.get("concurrency") == 1)
+    assert ratios["serving_efficiency_c8"] == level_8["throughput_rps"] * direct["model_ms"] / 1000
+    assert ratios["overhead_ms_c1"] == level_1["p50_ms"] - direct["model_ms"]
+    assert len(direct["model_ms_before_after"]) == 2 and direct["provider"]
+    assert report["window_run"]["batch_window_ms"] == 20.0
+    assert ratios["c1_p50_window_run_over_default"] > 0
+    assert ratios["serving_efficiency_c8_window_run"] > 0
+    for line in (
+        "serving efficiency (req/s at c=8",
+        "overhead (client p50 at c=1",
+        "20 ms batching",
+    ):
+        assert line in done.stdout, done.stdout[-2000:]

@@ -88,9 +88,9 @@ def test_camera_jpeg_reaches_the_model_exactly_as_in_training(
     raw = dataset.raw(0)
     assert raw.image.shape == (480, 640, 3)
     engine = loaded_engine(default_model_dir)
-    query, _, _ = engine.prepare(
+    query = engine.prepare(
         GraspQuery(image_bytes=data, prompts=[raw.prompt], multi=False, top_k=5)
-    )
+    ).query
     assert engine.pipeline is not None
     trained = make_item(raw, engine.pipeline.input_size)["image"].numpy()
     served = query.frame.model_input
@@ -194,5 +194,5 @@ def test_model_route_names_the_execution_provider(default_model_dir: Path) -> No
     runtime = described["service"]["runtime"]
     # onnxruntime here has no CUDA: the service falls back to CPU and says so.
     assert runtime["execution_provider"] == "CPUExecutionProvider"
-    assert runtime["batch_window_ms"] == 5.0 and runtime["max_batch_size"] == 8
+    assert runtime["batch_window_ms"] == 0.0 and runtime["max_batch_size"] == 8
     assert described["card"]["card_format"] == 1
