@@ -2,8 +2,11 @@
 
 At every cell (stride 4 by default: the benchmark's grasps are only ~12 x 5 pixels at 224)
 the head predicts a graspability logit and a rectangle (centre offset in cells, log w and
-log h relative to `size_reference`, sin 2θ, cos 2θ). `select_proposals` keeps the top-M
-local peaks in-graph (a 3x3 max-pool peak test plus top-k: unlike NMS it exports to ONNX).
+log h relative to `size_reference`, sin 2θ, cos 2θ). `ProposalHead.propose` keeps M cells
+in-graph (a duplicate test plus top-k: unlike NMS it exports to ONNX), by one of two rules
+(`config.proposal_version`): 1, `select_proposals`, keeps 3x3 local peaks of the logit; 2,
+`select_distinct_proposals`, drops a cell only when a stronger neighbour predicts the same
+grasp, so neighbouring grasps closer than two cells (parts, clutter) keep their own proposal.
 Rectangles follow docs/interfaces.md: (x, y, w, h, angle_rad), input pixels, angle
 counter-clockwise as displayed.
 
