@@ -4,7 +4,8 @@ The test sets are regenerated from seeds (docs/data.md), not stored, so any chan
 generator produces would silently change its benchmark. The v1 digests were recorded from the
 generator before v2 was added (commit 7e19bd7): the CLI's default (`--generator 1.1.0`) and
 `generate_scene(..., version="1.1.0")`. The v2 digests were recorded when benchmark v2's test
-sets were written; a change to v2 needs a new version, not new digests.
+sets were written (and once more, before any model or figure used v2, when the real-frame check
+set's photos left its backgrounds); a change to v2 now needs a new version, not new digests.
 Run: pytest tests/test_data_frozen.py
 """
 
@@ -37,11 +38,11 @@ SCENE_DIGESTS = {
 }
 
 V2_SCENE_DIGESTS = {
-    (0, "seen", 0): "8f13f6dbb8f1a3fef3f489c34703e954703b4a3f13e62723288295a8e7a7f972",
+    (0, "seen", 0): "01c95bb802b72d98dbda281e8fe15fbdf16683aa4d202ed2dd98d98db9502251",
     (0, "seen", 1): "25261bce8e0bf0954500b44ecb759a3da3bbfbee964f6259b3707b580aa4e4a1",
-    (1201, "seen", 599): "7bac169e89156766f82421232481a22cfaa665e1b6b8802b2de9a2dc03ae67af",
-    (2201, "unseen", 999): "26fec51229adfad1773fd10b68043dcf0578ddaaecc4dc3656fb3edb5c95fe77",
-    (3201, "all", 7): "16782a047997dc65849bdc7f6396e388b58b6e542b51d182b2ea0259f4c1bca1",
+    (1201, "seen", 599): "387afefe693eeafb035f2e304c6487313ceb18e91b7274187a7219d6ec162733",
+    (2201, "unseen", 999): "0ddcd812863340a309ef2e489efa6335f140ba8e7e7effb800d65939bbad56a5",
+    (3201, "all", 7): "05ad809867131636bd46b5c4e240cf9e63f172327a2945012aa0fac7ac15890a",
 }
 
 

@@ -3,11 +3,12 @@
 The photos are scikit-image's bundled sample images (``skimage/data/*.png|jpg`` inside the
 wheel, pinned in the ``[train]`` extra): read straight from the installed package folder with
 OpenCV, so nothing is downloaded and skimage itself is never imported. Textures (brick,
-gravel, grass, the moon's regolith as concrete, the wooden table of ``coffee.png``, a stained
-tissue section as patterned cloth, the Hubble deep field as dark stone) become table tops:
-a random crop, turn, mirror and scale, and grey ones a random material colour. Scene photos
-(a park, a launch pad, a cat, a brick wall) fill what a tilted camera sees beyond the table's far
-edge; a handwritten page lies on some tables as flat clutter. Bins are drawn on the table top.
+gravel, grass, the moon's regolith as concrete, a stained tissue section as patterned cloth,
+the Hubble deep field as dark stone) become table tops: a random crop, turn, mirror and scale,
+and grey ones a random material colour. Photos without objects (a brick wall, grass, gravel,
+the moon, the deep field) fill what a tilted camera sees beyond the table's far edge; a
+handwritten page lies on some tables as flat clutter. Bins are drawn on the table top. The
+real-frame check set's photos (data_real/) are never used.
 
 Run ``python -m maskgrasp.data.backgrounds OUT.png`` for a sheet of tables.
 """
@@ -30,13 +31,13 @@ TABLE_PHOTOS: dict[str, tuple[str, bool]] = {
     "granite": ("gravel.png", True),
     "grass": ("grass.png", True),
     "concrete": ("moon.png", True),
-    "wooden": ("coffee.png", False),
     "patterned cloth": ("ihc.png", False),
     "dark stone": ("hubble_deep_field.jpg", False),
 }
 # Photos that show none of the categories (coffee.png's cup and spoon, the garage's cardboard
-# boxes would be unlabelled objects a prompt may name).
-BACKDROP_PHOTOS = ("camera.png", "rocket.jpg", "astronaut.png", "chelsea.png", "brick.png")
+# boxes would be unlabelled objects a prompt may name). The photos of the real-frame check set
+# (data_real/: astronaut, camera, chelsea, coffee, rocket) stay out of training altogether.
+BACKDROP_PHOTOS = ("brick.png", "grass.png", "gravel.png", "hubble_deep_field.jpg", "moon.png")
 # Not page.png: its printed text says "markers", an Unseen category's name.
 PAPER_PHOTOS = ("text.png",)
 # Material colours for grey textures (RGB): stone, terracotta, paint, ...
@@ -65,9 +66,6 @@ def photo(name: str) -> np.ndarray:
     if image is None:
         raise RuntimeError(f"{path}: missing or unreadable (scikit-image's sample images)")
     rgb = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
-    if name == "coffee.png":  # only the wooden table right of the saucer
-        strip = rgb[:, 485:]
-        rgb = np.concatenate([strip, strip[:, ::-1], strip, strip[:, ::-1]], axis=1)
     rgb.flags.writeable = False
     return rgb
 
