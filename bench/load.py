@@ -311,6 +311,38 @@ def direct_model_times(model_dir: Path, repeats: int = 30) -> dict[str, Any]:
     }
 
 
+def batch_cost(model_dir: Path, sizes: tuple[int, ...] = (1, 2, 4, 8), rounds: int = 6) -> dict:
+    """Image encoder + decoder per frame at several batch sizes, wall and process CPU ms.
+
+    CPU time per frame says whether a batch is cheaper than batch-1 runs even on a busy
+    machine (wall time there mostly measures the other jobs). Rounds interleave the sizes."""
+    from maskgrasp.pipeline import GraspPipeline
+    from maskgrasp.sessions import SessionSettings
+    from service.settings import Settings
+
+    threads = Settings.model_validate({}).resolved_intra_op_threads()
+    pipeline = GraspPipeline(model_dir, SessionSettings(intra_op_threads=threads))
+    frame = pipeline.frame_from_bytes(make_test_image())
+    embedding = pipeline.encode_text([CACHED_PROMPT])
+    wall: dict[int, list[float]] = {size: [] for size in sizes}
+    cpu: dict[int, list[float]] = {size: [] for size in sizes}
+    for index in range(rounds + 1):
+        for size in sizes:
+            images = np.stack([frame.model_input] * size)  # [B,3,S,S]
+            started, cpu_started = time.perf_counter(), time.process_time()
+            pipeline.grasp_network(images, [1] * size, embedding * size)
+            if index:  # the first round warms up
+                wall[size].append((time.perf_counter() - started) * 1000 / size)
+                cpu[size].append((time.process_time() - cpu_started) * 1000 / size)
+    return {
+        str(size): {
+            "wall_ms_per_frame": statistics.median(wall[size]),
+            "cpu_ms_per_frame": statistics.median(cpu[size]),
+        }
+        for size in sizes
+    }
+
+
 def sample_ms(function: Callable[[], Any], repeats: int) -> list[float]:
     function()
     times = []
@@ -463,6 +495,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "print serving efficiency and overhead",
     )
     parser.add_argument(
+        "--batch-cost",
+        action="store_true",
+        help="with --direct-model: model time per frame at batch 1, 2, 4, 8 (wall and CPU)",
+    )
+    parser.add_argument(
         "--compare-window",
         type=float,
         metavar="MS",
@@ -512,6 +549,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"direct model: {shown}")
         report["ratios"] = serving_figures(report)
         print_summary(report)
+    if args.batch_cost and args.direct_model:
+        report["batch_cost"] = batch_cost(args.direct_model)
+        print(
+            "batch cost per frame (wall / process CPU ms): "
+            + ", ".join(
+                f"batch {size} {cost['wall_ms_per_frame']:.1f} / {cost['cpu_ms_per_frame']:.1f}"
+                for size, cost in report["batch_cost"].items()
+            )
+        )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "load.json").write_text(json.dumps(report, indent=2))
     write_markdown(report, args.out / "load.md")

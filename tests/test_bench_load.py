@@ -106,6 +106,7 @@ def test_serving_efficiency_overhead_and_window_comparison(
         str(tiny_model_dir),
         "--compare-window",
         "20",
+        "--batch-cost",
         "--out",
         str(out),
     )
@@ -120,9 +121,12 @@ def test_serving_efficiency_overhead_and_window_comparison(
     assert report["window_run"]["batch_window_ms"] == 20.0
     assert ratios["c1_p50_window_run_over_default"] > 0
     assert ratios["serving_efficiency_c8_window_run"] > 0
+    assert set(report["batch_cost"]) == {"1", "2", "4", "8"}
+    assert all(cost["cpu_ms_per_frame"] > 0 for cost in report["batch_cost"].values())
     for line in (
         "serving efficiency (req/s at c=8",
         "overhead (client p50 at c=1",
         "20 ms batching",
+        "batch cost per frame",
     ):
         assert line in done.stdout, done.stdout[-2000:]
