@@ -20,6 +20,7 @@ import torch
 
 from maskgrasp.data import pool as pool_module
 from maskgrasp.data.pool import PoolDataset, ViewPool, collate_pool, feature_key, ids_to_masks
+from maskgrasp.data.scene import GENERATOR_V1
 from maskgrasp.data.views import ViewRecipe, render_views
 from maskgrasp.fastpath import CachedForward, as_float32
 from maskgrasp.losses import maskgrasp_losses
@@ -56,7 +57,9 @@ def _built_pool(root: Path, model: torch.nn.Module, recipe: ViewRecipe, dtype: s
 def test_cached_features_give_the_same_losses_and_gradients(
     tmp_path: Path, model: torch.nn.Module, text: TextEncoder
 ) -> None:
-    recipe = ViewRecipe(num_scenes=4, views_per_scene=2, input_size=128)
+    # Generator 1.1.0: its scenes give an untrained model's proposals some matches, so the
+    # comparison covers the matched-proposal terms too.
+    recipe = ViewRecipe(num_scenes=4, views_per_scene=2, input_size=128, generator=GENERATOR_V1)
     pool = _built_pool(tmp_path, model, recipe, "float32")
     dataset = PoolDataset(pool, seed=0)
     items = [dataset[i] for i in range(len(dataset))]

@@ -29,7 +29,7 @@ def smoke_scenes(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_smoke_training_lifts_success(tmp_path: Path, smoke_scenes: Path) -> None:
-    recipe = load_recipe(SMOKE, [f"run.out_dir={tmp_path / 'run'}"])
+    recipe = load_recipe(SMOKE, [f"run.out_dir={tmp_path / 'run'}", f"data.pool_dir={tmp_path}"])
     torch.manual_seed(0)
     untrained = build_model(recipe["model"]["name"], recipe["model"]["config"])
     before_path = tmp_path / "untrained.pt"
@@ -61,8 +61,9 @@ def test_smoke_training_lifts_success(tmp_path: Path, smoke_scenes: Path) -> Non
     log = [
         json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()
     ]
-    assert {row["stage"] for row in log} == {"segmentation", "grasp"}
-    assert all(torch.isfinite(torch.tensor(row["loss"])) for row in log)
+    # The grasp stage took the fast path: its view pool was built first ("pool" record).
+    assert {row["stage"] for row in log} == {"segmentation", "pool", "grasp"}
+    assert all(torch.isfinite(torch.tensor(row["loss"])) for row in log if row["stage"] != "pool")
 
 
 def test_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> None:
@@ -73,6 +74,8 @@ def test_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> None:
         "train.log_every=1",
         "train.checkpoint_every=1",
         "data.num_scenes=4",
+        "data.pool_scenes=4",
+        f"data.pool_dir={tmp_path / 'pools'}",
         "train.batch_size=2",
         "segmentation.batch_size=2",
     ]

@@ -37,6 +37,8 @@ class FrozenFeatures(NamedTuple):
 
     taps: list[torch.Tensor]  # [B,24,S/4,S/4], [B,32,S/8,S/8], [B,96,S/16,S/16], [B,320,S/32,S/32]
     segmentation: torch.Tensor | None  # F^seg [B,Cs,S/8,S/8]
+
+
 GEOMETRY_FEATURES = 7  # x/S, y/S, log w, log h, sin 2a, cos 2a, proposal probability
 
 
