@@ -21,6 +21,7 @@ from typing import Any
 
 import torch
 from torch import nn
+from torch.nn.attention import SDPBackend, sdpa_kernel
 from torch.utils.data import DataLoader
 
 from maskgrasp.data.augment import CameraSimulation
@@ -72,15 +73,21 @@ def view_recipe(recipe: dict[str, Any], input_size: int) -> ViewRecipe:
 class CachedForward(nn.Module):
     """MaskGrasp.forward_frozen as a module of its own, so DDP synchronises its gradients."""
 
-    def __init__(self, model: nn.Module, shapes: list[tuple[int, ...]], channels_last: bool):
+    def __init__(
+        self,
+        model: nn.Module,
+        shapes: list[tuple[int, ...]],
+        channels_last: bool,
+        dtype: torch.dtype = torch.float32,
+    ):
         super().__init__()
         self.model: Any = model
-        self.shapes, self.channels_last = shapes, channels_last
+        self.shapes, self.channels_last, self.dtype = shapes, channels_last, dtype
 
     def forward(
         self, frozen: torch.Tensor, text_tokens: torch.Tensor, text_mask: torch.Tensor
     ) -> dict[str, torch.Tensor]:
-        features = split_frozen(frozen, self.shapes, self.channels_last)
+        features = split_frozen(frozen, self.shapes, self.channels_last, self.dtype)
         result: dict[str, torch.Tensor] = self.model.forward_frozen(
             features, text_tokens, text_mask
         )
@@ -92,9 +99,11 @@ def prepare_pool(
 ) -> ViewPool:
     """Build (or finish building) this run's pool, then warm the text cache with its prompts."""
     data = recipe["data"]
-    dtype = str(data["feature_dtype"])
+    dtype, precision = str(data["feature_dtype"]), str(data["feature_precision"])
     pool = ViewPool(
-        data["pool_dir"], view_recipe(recipe, int(core.config.input_size)), feature_key(core, dtype)
+        data["pool_dir"],
+        view_recipe(recipe, int(core.config.input_size)),
+        feature_key(core, dtype, precision),
     )
     started = time.perf_counter()
     built = {"views": 0.0}
@@ -103,16 +112,19 @@ def prepare_pool(
         core.eval()
         if world > 1:  # each rank renders its share of the chunks, then all wait for the rest
             chunks = [c for c in pool.chunks() if c % world == rank]
-            built = pool.build(core, int(data["pool_workers"]), dtype, chunks=chunks)
+            built = pool.build(
+                core, int(data["pool_workers"]), dtype, chunks=chunks, precision=precision
+            )
             torch.distributed.barrier()
         else:
-            built = pool.build(core, int(data["pool_workers"]), dtype)
+            built = pool.build(core, int(data["pool_workers"]), dtype, precision=precision)
         core.train(was_training)
     cache = pool.dir / f"text_{text.name}_{text.max_tokens}.pt"
     if cache.is_file():
         text.load_cache(cache)
     texts = pool.texts()
-    missing = [t for t in texts if not text.has(t)]
+    # By length, so each batch of 256 pads to about its own prompts' length.
+    missing = sorted((t for t in texts if not text.has(t)), key=len)
     for start in range(0, len(missing), 256):
         text.embed_prompts(missing[start : start + 256])
     if missing and rank == 0:
@@ -155,13 +167,24 @@ def coverage(pool: ViewPool, seed: int, samples: int) -> dict[str, int]:
     return {"views_seen": int(samples), "scenes_seen": int(scenes.numel())}
 
 
-def autocast(precision: str, device: torch.device) -> contextlib.AbstractContextManager[Any]:
-    """bf16 autocast for the forward pass (oneDNN uses AMX here), or nothing for fp32."""
-    if precision == "bf16":
-        return torch.autocast(device.type, dtype=torch.bfloat16)
-    if precision != "fp32":
+def forward_dtype(precision: str) -> torch.dtype:
+    if precision not in ("fp32", "bf16"):
         raise ValueError(f"train.precision must be fp32 or bf16, got {precision!r}")
-    return contextlib.nullcontext()
+    return torch.bfloat16 if precision == "bf16" else torch.float32
+
+
+@contextlib.contextmanager
+def autocast(precision: str, device: torch.device) -> Iterator[None]:
+    """The training forward's numerics: bf16 autocast (oneDNN uses AMX here) or fp32, and on
+    CPU the plain ("math") attention kernel, which trains these short sequences (M = 64
+    proposals, a few text tokens) ~13% faster per step than the flash kernel's backward."""
+    dtype = forward_dtype(precision)
+    with contextlib.ExitStack() as stack:
+        if dtype == torch.bfloat16:
+            stack.enter_context(torch.autocast(device.type, dtype=dtype))
+        if device.type == "cpu":
+            stack.enter_context(sdpa_kernel(SDPBackend.MATH))
+        yield
 
 
 def as_float32(outputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

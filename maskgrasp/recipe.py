@@ -41,6 +41,8 @@ DEFAULT_RECIPE: dict[str, Any] = {
         "pool_dir": "data/pools",
         "pool_workers": 2,
         "feature_dtype": "float16",
+        # What the frozen backbone and segmentation head compute in while the cache fills.
+        "feature_precision": "fp32",
         "camera": True,
     },
     "model": {"name": "maskgrasp", "config": {}},

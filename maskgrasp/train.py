@@ -42,6 +42,7 @@ from maskgrasp.fastpath import (
     as_float32,
     autocast,
     coverage,
+    forward_dtype,
     make_pool_loader,
     prepare_pool,
     uses_fast_path,
@@ -166,7 +167,12 @@ def run_stage(
             handle.write(json.dumps(record) + "\n")
     trained: nn.Module = SegmentationForward(core) if stage == "segmentation" else core
     if pool is not None:
-        trained = CachedForward(core, pool.feature_meta()["shapes"], channels_last)
+        trained = CachedForward(
+            core,
+            pool.feature_meta()["shapes"],
+            channels_last,
+            forward_dtype(str(train["precision"])),
+        )
     if world > 1:
         trained = nn.parallel.DistributedDataParallel(
             trained, device_ids=[device.index] if device.type == "cuda" else None

@@ -19,7 +19,14 @@ import pytest
 import torch
 
 from maskgrasp.data import pool as pool_module
-from maskgrasp.data.pool import PoolDataset, ViewPool, collate_pool, feature_key, ids_to_masks
+from maskgrasp.data.pool import (
+    PoolDataset,
+    ViewPool,
+    collate_pool,
+    feature_key,
+    ids_to_masks,
+    split_frozen,
+)
 from maskgrasp.data.scene import GENERATOR_V1
 from maskgrasp.data.views import ViewRecipe, render_views
 from maskgrasp.fastpath import CachedForward, as_float32
@@ -80,6 +87,15 @@ def test_cached_features_give_the_same_losses_and_gradients(
         grads = [p.grad.clone() for p in model.parameters() if p.grad is not None]
         return {k: float(v.detach()) for k, v in losses.items()}, grads
 
+    # The cache holds what the frozen modules compute for these images.
+    whole_batch = model.frozen_features(on_the_fly["image"])
+    cached_frozen = split_frozen(cached["frozen"], pool.feature_meta()["shapes"])
+    for got, wanted in zip(
+        [*cached_frozen.taps, cached_frozen.segmentation],
+        [*whole_batch.taps, whole_batch.segmentation],
+        strict=True,
+    ):
+        assert (got - wanted).abs().max() <= 1e-4 * wanted.abs().max()
     reference, reference_grads = losses_and_gradients(
         lambda: maskgrasp_losses(model(on_the_fly["image"], tokens, mask), on_the_fly, 4, 16.0)
     )

@@ -178,6 +178,7 @@ def make_item(
         "sample_id": raw.sample_id,
         "category": raw.category,
         "flipped": flip,
+        "input_matrix": matrix,  # source -> input pixels (maskgrasp.data.views moves labels by it)
     }
 
 

@@ -9,7 +9,7 @@ memory-mapped files. What a view costs on disk at input 224 (docs/training.md):
 
     labels   ids.npy      uint8   [V,224,224]     instance id map (correspondence loss)  49 KB
              grasps.npy   float32 [V,Gmax,7]      tagged grasps                          ~7 KB
-    features frozen.npy   float16 [V,185024]      taps 4/8/16/32 + F^seg               361 KB
+    features frozen.npy   float16 [V,185024]      taps 4/8/16/32 + F^seg, channels-last 361 KB
 
 Labels live in `ROOT/<view key>/` (ViewRecipe.key: generator version, seeds, sizes, augmentation)
 and features in `ROOT/<view key>/features/<feature key>/` (the view key plus a digest of the
@@ -47,6 +47,7 @@ from maskgrasp.model.maskgrasp import FrozenFeatures
 CHUNK_SCENES = 512
 MAX_GRASPS = 192
 DTYPES = {"float16": np.float16, "float32": np.float32}
+PRECISIONS = ("fp32", "bf16")  # what the frozen modules compute in while the cache fills
 
 
 def frozen_digest(model: Any) -> str:
@@ -62,9 +63,12 @@ def frozen_digest(model: Any) -> str:
     return digest.hexdigest()[:16]
 
 
-def feature_key(model: Any, dtype: str) -> str:
-    """What invalidates a feature cache beyond its views: the frozen weights and the dtype."""
-    return f"{frozen_digest(model)}-{dtype}"
+def feature_key(model: Any, dtype: str, precision: str = "fp32") -> str:
+    """What invalidates a feature cache beyond its views: the frozen weights, the precision they
+    ran in, the stored dtype and the storage layout (channels-last rows)."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"feature precision must be one of {PRECISIONS}, got {precision!r}")
+    return f"{frozen_digest(model)}-{precision}-{dtype}-nhwc"
 
 
 def feature_shapes(model: Any) -> list[tuple[int, ...]]:
@@ -76,18 +80,50 @@ def feature_shapes(model: Any) -> list[tuple[int, ...]]:
     return [tuple(t.shape[1:]) for t in tensors]
 
 
+def frozen_rows(model: Any, images: np.ndarray, precision: str) -> np.ndarray:
+    """Normalised views [n,3,S,S] -> their frozen features as cache rows [n,F] float32: the four
+    taps and F^seg, each stored channels-last (NHWC), the memory format training reads them in."""
+    batch = torch.from_numpy(images).contiguous(memory_format=torch.channels_last)
+    with torch.inference_mode(), torch.autocast("cpu", torch.bfloat16, enabled=precision == "bf16"):
+        frozen = model.frozen_features(batch)
+    parts = [*frozen.taps] + ([frozen.segmentation] if frozen.segmentation is not None else [])
+    flat = [p.float().permute(0, 2, 3, 1).reshape(len(images), -1) for p in parts]
+    return torch.cat(flat, dim=1).numpy()  # [n,F]
+
+
+def _as_is(item: Any) -> Any:
+    return item
+
+
 class _SceneRenderer(IterableDataset):
-    """Scenes [start, stop) of a recipe, rendered into views, spread over DataLoader workers."""
+    """Scenes [start, stop) of a recipe rendered into views, and (with a model) the views'
+    frozen features computed in the same worker process: only the small cache rows, not the
+    images, then travel back to the writer."""
 
-    def __init__(self, recipe: ViewRecipe, start: int, stop: int):
+    def __init__(
+        self,
+        recipe: ViewRecipe,
+        start: int,
+        stop: int,
+        model: Any | None,
+        precision: str,
+        dtype: Any,
+    ):
         self.recipe, self.start, self.stop = recipe, start, stop
+        self.model, self.precision, self.dtype = model, precision, dtype
 
-    def __iter__(self) -> Iterator[tuple[int, list[Any], list[ScenePrompt]]]:
+    def __iter__(self) -> Iterator[tuple[int, list[Any], list[ScenePrompt], np.ndarray | None]]:
         worker = get_worker_info()
         offset, step = (worker.id, worker.num_workers) if worker is not None else (0, 1)
         for index in range(self.start + offset, self.stop, step):
             views, prompts = render_views(self.recipe, index)
-            yield index, views, prompts
+            rows = None
+            if self.model is not None:
+                images = np.stack([view.image for view in views])
+                rows = frozen_rows(self.model, images, self.precision).astype(self.dtype)
+            for view in views:
+                view.image = np.zeros((0,), np.float32)  # not needed past this point
+            yield index, views, prompts, rows
 
 
 class ViewPool:
@@ -177,6 +213,7 @@ class ViewPool:
         dtype: str = "float16",
         log: Any = print,
         chunks: list[int] | None = None,
+        precision: str = "fp32",
     ) -> dict[str, float]:
         """Render every missing chunk (and fill its features when `model` is given); resumable.
 
@@ -190,6 +227,7 @@ class ViewPool:
             if not meta_path.is_file():
                 meta = {
                     "dtype": dtype,
+                    "precision": precision,
                     "shapes": feature_shapes(model),
                     "view_key": self.recipe.key(),
                 }
@@ -216,47 +254,32 @@ class ViewPool:
         features = self.features(write=True) if model is not None else None
         meta = self.feature_meta() if model is not None else None
         prompts: dict[int, list[dict[str, Any]]] = {}
-        pending: list[tuple[int, np.ndarray]] = []
-
-        def flush() -> None:
-            if not pending or features is None or model is None or meta is None:
-                return
-            rows = [row for row, _ in pending]
-            images = torch.from_numpy(np.stack([image for _, image in pending]))
-            with torch.inference_mode():
-                frozen = model.frozen_features(images.contiguous(memory_format=torch.channels_last))
-            parts = [*frozen.taps] + (
-                [frozen.segmentation] if frozen.segmentation is not None else []
-            )
-            flat = torch.cat([p.float().reshape(len(rows), -1) for p in parts], dim=1)  # [n,F]
-            features[rows[0] : rows[-1] + 1] = flat.numpy().astype(features.dtype)
-            pending.clear()
-
+        precision = meta["precision"] if meta is not None else "fp32"
         loader = DataLoader(
-            _SceneRenderer(self.recipe, start, stop),
+            _SceneRenderer(
+                self.recipe,
+                start,
+                stop,
+                model,
+                precision,
+                features.dtype if features is not None else np.float16,
+            ),
             batch_size=None,
             num_workers=workers,
             prefetch_factor=4 if workers > 0 else None,
+            collate_fn=_as_is,  # keep numpy rows numpy (the default would make tensors)
         )
-        ordered: dict[int, tuple[list[Any], list[ScenePrompt]]] = {}
-        next_scene = start
-        for index, views, scene_prompts in loader:
-            ordered[index] = (views, scene_prompts)
-            while next_scene in ordered:  # workers interleave; rows are written in order
-                views, scene_prompts = ordered.pop(next_scene)
-                prompts[next_scene] = [vars(p) for p in scene_prompts]
-                for view_index, view in enumerate(views):
-                    row = next_scene * k + view_index
-                    count = min(len(view.grasps), MAX_GRASPS)
-                    labels["ids"][row] = view.instance_ids
-                    labels["grasps"][row, :count] = view.grasps[:count]
-                    labels["counts"][row] = count
-                    labels["flipped"][row] = view.flipped
-                    pending.append((row, view.image))
-                if len(pending) >= 32:
-                    flush()
-                next_scene += 1
-        flush()
+        for index, views, scene_prompts, rows in loader:
+            prompts[index] = [vars(p) for p in scene_prompts]
+            first = index * k
+            for view_index, view in enumerate(views):
+                count = min(len(view.grasps), MAX_GRASPS)
+                labels["ids"][first + view_index] = view.instance_ids
+                labels["grasps"][first + view_index, :count] = view.grasps[:count]
+                labels["counts"][first + view_index] = count
+                labels["flipped"][first + view_index] = view.flipped
+            if features is not None and rows is not None:
+                features[first : first + k] = rows
         for array in labels.values():
             array.flush()  # type: ignore[attr-defined]
         prompt_dir = self.dir / "prompts"
@@ -291,8 +314,12 @@ class PoolDataset(Dataset):
     def __getitem__(self, index: int) -> dict[str, Any]:
         epoch, view = divmod(int(index), len(self))
         labels = self.pool.labels()
-        scene = view // self.pool.recipe.views_per_scene
-        prompts = self.scene_prompts[scene]
+        k = self.pool.recipe.views_per_scene
+        # A scene with nothing to ask for (no object left graspable, no absent prompt) lends
+        # its place to the next scene's view, as the on-the-fly dataset does.
+        while not self.scene_prompts[view // k]:
+            view = (view + k) % len(self)
+        prompts = self.scene_prompts[view // k]
         rng = np.random.default_rng([self.seed, epoch, view, 17])
         prompt = prompts[int(rng.integers(len(prompts)))]
         grasps = np.asarray(labels["grasps"][view, : int(labels["counts"][view])])
@@ -311,17 +338,23 @@ class PoolDataset(Dataset):
 
 
 def split_frozen(
-    frozen: torch.Tensor, shapes: list[tuple[int, ...]], channels_last: bool = False
+    frozen: torch.Tensor,
+    shapes: list[tuple[int, ...]],
+    channels_last: bool = False,
+    dtype: torch.dtype = torch.float32,
 ) -> FrozenFeatures:
-    """Flat cached rows [B,F] -> FrozenFeatures (float32), in the model's memory format."""
+    """Flat cached rows [B,F] (each tensor stored channels-last) -> FrozenFeatures.
+
+    One copy per tensor, straight into `dtype` (bf16 when the forward runs under bf16 autocast,
+    whose first convolutions would cast to it anyway) and the model's memory format.
+    """
     tensors, offset = [], 0
-    for shape in shapes:
-        width = int(np.prod(shape))
-        tensor = frozen[:, offset : offset + width].float().reshape(-1, *shape)  # [B,C,H,W]
-        tensors.append(
-            tensor.contiguous(memory_format=torch.channels_last) if channels_last else tensor
-        )
-        offset += width
+    for channels, height, width in shapes:
+        size = channels * height * width
+        stored = frozen[:, offset : offset + size].reshape(-1, height, width, channels)  # [B,H,W,C]
+        tensor = stored.permute(0, 3, 1, 2).to(dtype)  # [B,C,H,W], channels-last strides
+        tensors.append(tensor if channels_last else tensor.contiguous())
+        offset += size
     return FrozenFeatures(tensors[:4], tensors[4] if len(tensors) > 4 else None)
 
 

@@ -19,12 +19,14 @@ import json
 from dataclasses import dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 
 from maskgrasp.data.augment import CameraSimulation, simulate_camera
 from maskgrasp.data.dataset import Augmentation, RawSample, _jpeg_roundtrip, make_item
 from maskgrasp.data.prompts import mirror_prompt
 from maskgrasp.data.scene import GENERATOR_VERSION, Scene, generate_scene
+from maskgrasp.preprocess import pixel_centre_warp
 
 NO_PART = -1
 BACKGROUND = 255  # id-map value of pixels on no object
@@ -116,46 +118,53 @@ def scene_prompts(scene: Scene) -> list[ScenePrompt]:
     ]
 
 
-def instance_id_map(masks: np.ndarray) -> np.ndarray:
-    """Binary masks [I,S,S] -> uint8 [S,S]: the first instance covering each pixel, as
-    maskgrasp.losses.instance_ids_at reads them, or BACKGROUND."""
-    size = masks.shape[-1]
-    if masks.shape[0] == 0:
-        return np.full((size, size), BACKGROUND, np.uint8)
-    inside = masks > 0.5
-    return np.where(inside.any(0), inside.argmax(0), BACKGROUND).astype(np.uint8)
+def source_id_map(scene: Scene) -> np.ndarray:
+    """uint8 [H,W]: the object each pixel shows (visible masks are disjoint), or BACKGROUND."""
+    ids = np.full(scene.image.shape[:2], BACKGROUND, np.uint8)
+    for index, obj in enumerate(scene.objects):
+        ids[obj.mask] = index
+    return ids
 
 
 def render_views(recipe: ViewRecipe, scene_index: int) -> tuple[list[View], list[ScenePrompt]]:
     """The recipe's K views of scene `scene_index` and the scene's prompts (unmirrored)."""
     scene = generate_scene(recipe.seed, recipe.split, scene_index, version=recipe.generator)
     grasps = tagged_grasps(scene)
-    masks = [o.mask for o in scene.objects]
     views = []
+    ids = source_id_map(scene)
     for view_index in range(recipe.views_per_scene):
         rng = np.random.default_rng([recipe.seed, scene_index, view_index, 13])
         if recipe.camera.enabled:
-            image, moved_masks, moved = simulate_camera(
-                scene.image, masks, grasps, rng, recipe.camera
+            image, moved_ids, moved = simulate_camera(
+                scene.image, ids, grasps, rng, recipe.camera, BACKGROUND
             )
         else:  # as the on-the-fly path: the on-disk test sets' JPEG quality
-            image, moved_masks, moved = _jpeg_roundtrip(scene.image), masks, grasps
+            image, moved_ids, moved = _jpeg_roundtrip(scene.image), ids, grasps
         raw = RawSample(
             image=image,
             prompt="",
             present=True,
             target_grasps=moved,
             all_grasps=np.zeros((0, 5)),
-            instance_masks=moved_masks,
+            instance_masks=[],  # the id map below moves with the same matrix, in one warp
             target_mask=np.zeros(image.shape[:2], bool),
             sample_id=scene.scene_id,
             category="",
         )
         item = make_item(raw, recipe.input_size, recipe.augmentation, rng)
+        size = recipe.input_size
+        warped_ids = cv2.warpAffine(
+            moved_ids,
+            pixel_centre_warp(item["input_matrix"]),
+            (size, size),
+            flags=cv2.INTER_NEAREST,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=BACKGROUND,
+        )
         views.append(
             View(
                 image=item["image"].numpy(),
-                instance_ids=instance_id_map(item["gt_instance_masks"].numpy()),
+                instance_ids=warped_ids,
                 grasps=item["gt_grasps"].numpy().reshape(-1, 7),
                 flipped=bool(item["flipped"]),
             )
