@@ -22,7 +22,6 @@ from typing import Any
 import torch
 from torch import nn
 from torch.nn.attention import SDPBackend, sdpa_kernel
-from torch.utils.data import DataLoader
 
 from maskgrasp.data.augment import CameraSimulation
 from maskgrasp.data.dataset import Augmentation
@@ -34,7 +33,7 @@ from maskgrasp.data.pool import (
     split_frozen,
 )
 from maskgrasp.data.scene import generator_version
-from maskgrasp.data.stream import StepSampler, epoch_order
+from maskgrasp.data.stream import StepSampler, epoch_order, step_loader
 from maskgrasp.data.views import ViewRecipe
 from maskgrasp.text import TextEncoder
 
@@ -144,17 +143,7 @@ def make_pool_loader(
     sampler = StepSampler(
         len(dataset), batch_size, int(recipe["data"]["seed"]), rank, world, step, encode_epoch=True
     )
-    workers = int(recipe["data"]["workers"])
-    loader = DataLoader(
-        dataset,
-        batch_size=batch_size,
-        sampler=sampler,
-        num_workers=workers,
-        collate_fn=collate_pool,
-        persistent_workers=workers > 0,
-        prefetch_factor=4 if workers > 0 else None,
-    )
-    return iter(loader)
+    return step_loader(dataset, sampler, batch_size, int(recipe["data"]["workers"]), collate_pool)
 
 
 def coverage(pool: ViewPool, seed: int, samples: int) -> dict[str, int]:

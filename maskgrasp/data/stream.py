@@ -117,13 +117,19 @@ def make_loader(
     sampler = StepSampler(
         len(dataset), batch_size, int(data["seed"]) + seed_offset, rank, world, step, dataset
     )
-    workers = int(data["workers"])
+    return step_loader(dataset, sampler, batch_size, int(data["workers"]), collate_samples)
+
+
+def step_loader(
+    dataset: Any, sampler: StepSampler, batch_size: int, workers: int, collate: Any
+) -> Iterator[dict[str, Any]]:
+    """Batches of `dataset` in the sampler's order, rendered or read by `workers` processes."""
     loader = DataLoader(
         dataset,
         batch_size=batch_size,
         sampler=sampler,
         num_workers=workers,
-        collate_fn=collate_samples,
+        collate_fn=collate,
         persistent_workers=workers > 0,
         prefetch_factor=4 if workers > 0 else None,
     )
