@@ -256,7 +256,13 @@ class MaskGrasp(nn.Module):
     ) -> dict[str, torch.Tensor]:
         """forward() from precomputed frozen features (the training fast path)."""
         image_features = self.encode_frozen_features(frozen)
-        outputs = self.decode_with_extras(image_features, text_tokens, text_mask)
+        # Under bf16 autocast (training's fast path) the language-conditioned scoring still runs
+        # in fp32: it ranks 64 near-tied proposals, finer than bf16's 8 bits resolve.
+        with torch.autocast(text_tokens.device.type, enabled=False):
+            decoded_inputs = {
+                k: v.float() if v.is_floating_point() else v for k, v in image_features.items()
+            }
+            outputs = self.decode_with_extras(decoded_inputs, text_tokens.float(), text_mask)
         for key in ("pred_dense", "proposal_logits", "proposal_cells"):
             outputs[key] = image_features[key]
         for key in ("pred_foreground", "pred_instance_embedding"):
