@@ -15,6 +15,7 @@ bottleneck; `data.fast_path = true` forces it on there. docs/training.md has the
 from __future__ import annotations
 
 import contextlib
+import os
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -99,35 +100,37 @@ def prepare_pool(
     """Build (or finish building) this run's pool, then warm the text cache with its prompts."""
     data = recipe["data"]
     dtype, precision = str(data["feature_dtype"]), str(data["feature_precision"])
-    pool = ViewPool(
-        data["pool_dir"],
-        view_recipe(recipe, int(core.config.input_size)),
-        feature_key(core, dtype, precision),
-    )
+    key = [feature_key(core, dtype, precision)]
+    if world > 1:
+        # Rank 0's weights are the run's: DDP broadcasts them to the other ranks next.
+        torch.distributed.broadcast_object_list(key, src=0)
+    pool = ViewPool(data["pool_dir"], view_recipe(recipe, int(core.config.input_size)), key[0])
     started = time.perf_counter()
     built = {"views": 0.0}
-    if not pool.complete():
+    # Rank 0 builds and embeds, the others wait and read: no two processes write one file.
+    if rank == 0 and not pool.complete():
         was_training = core.training
         core.eval()
-        if world > 1:  # each rank renders its share of the chunks, then all wait for the rest
-            chunks = [c for c in pool.chunks() if c % world == rank]
-            built = pool.build(
-                core, int(data["pool_workers"]), dtype, chunks=chunks, precision=precision
-            )
-            torch.distributed.barrier()
-        else:
-            built = pool.build(core, int(data["pool_workers"]), dtype, precision=precision)
+        built = pool.build(core, int(data["pool_workers"]), dtype, precision=precision)
         core.train(was_training)
     cache = pool.dir / f"text_{text.name}_{text.max_tokens}.pt"
-    if cache.is_file():
-        text.load_cache(cache)
-    texts = pool.texts()
-    # By length, so each batch of 256 pads to about its own prompts' length.
-    missing = sorted((t for t in texts if not text.has(t)), key=len)
-    for start in range(0, len(missing), 256):
-        text.embed_prompts(missing[start : start + 256])
-    if missing and rank == 0:
-        text.save_cache(cache, only=texts)
+    missing: list[str] = []
+    if rank == 0:
+        if cache.is_file():
+            text.load_cache(cache)
+        texts = pool.texts()
+        # By length, so each batch of 256 pads to about its own prompts' length.
+        missing = sorted((t for t in texts if not text.has(t)), key=len)
+        for start in range(0, len(missing), 256):
+            text.embed_prompts(missing[start : start + 256])
+        if missing:
+            temporary = cache.with_suffix(".tmp")
+            text.save_cache(temporary, only=texts)
+            os.replace(temporary, cache)
+    if world > 1:
+        torch.distributed.barrier()
+        if rank != 0 and cache.is_file():
+            text.load_cache(cache)
     pool.setup = {
         "views_built": int(built["views"]),
         "setup_seconds": time.perf_counter() - started,

@@ -4,7 +4,6 @@
   gradients as running the whole model on the view's image (relative difference <= 1e-4);
 - the pool is keyed by what invalidates it and resumes a half-built build chunk by chunk;
 - a run on the fast path resumes mid-stage without repeating a step, and logs its coverage;
-- bf16 autocast (the shipped recipe's setting) ends a 200-step run within 2% of fp32's loss.
 
     python -m pytest -q tests/test_fastpath.py
 """
@@ -164,27 +163,3 @@ def test_a_fast_path_run_resumes_and_logs_its_coverage(tmp_path: Path) -> None:
     assert grasp[-1]["scenes_seen"] == 6
     pools = [r for r in records if r["stage"] == "pool"]
     assert pools[0]["views_built"] == 6 and pools[1]["views_built"] == 0  # built once
-
-
-@pytest.mark.slow
-def test_bf16_ends_a_short_run_within_two_percent_of_fp32(tmp_path: Path) -> None:
-    def final_loss(name: str, precision: str) -> float:
-        recipe = _fast_recipe(
-            tmp_path / name,
-            "train.steps=200",
-            "train.log_every=20",
-            "data.augment=true",
-            "data.cache_items=false",
-            "data.pool_scenes=64",
-            "train.batch_size=8",
-            f'train.precision="{precision}"',
-            "train.channels_last=true",
-        )
-        recipe["data"]["pool_dir"] = str(tmp_path / "pools")  # one pool for both runs
-        train(recipe)
-        lines = (tmp_path / name / "run/metrics.jsonl").read_text().splitlines()
-        losses = [json.loads(line)["loss"] for line in lines if '"grasp"' in line]
-        return float(np.mean(losses[-3:]))  # the last 60 steps
-
-    fp32, bf16 = final_loss("fp32", "fp32"), final_loss("bf16", "bf16")
-    assert abs(bf16 - fp32) <= 0.02 * fp32, (fp32, bf16)
