@@ -1,4 +1,5 @@
-"""The engine behind ``POST /grasp``: loading, admission, the dynamic-batching queue, the executor.
+"""The engine behind ``POST /grasp``: loading, admission, the prepare threads, the batching
+queue and the inference threads.
 
 It only calls maskgrasp.pipeline; every stage (decode, text, model, postprocess, poses) is
 written there once. A request flows one way: router → engine (prepare, queue, batch) →
@@ -7,27 +8,29 @@ pipeline → engine → router.
 - Loading runs in a thread at startup (the server answers /healthz meanwhile): verify and open
   the exported folder, encode the warm prompts, run a warmup; any failure leaves the engine
   "failed" with the reason, which /readyz reports, instead of crashing the process.
-- Admission: at most `max_concurrent_inferences` model runs at once and `max_queued_requests`
-  requests besides; beyond that the answer is 503 `overloaded` with Retry-After at once, from
-  service/admission.py's middleware before the body is read. The whole request is bounded by
-  the request timeout (504); its admission ticket is given back only when the threads working
-  on it have really finished.
+- Admission: at most `max_concurrent_inferences` model runs at once (that many inference
+  threads) and `max_queued_requests` requests besides; beyond that the answer is 503
+  `overloaded` with Retry-After at once, from service/admission.py's middleware before the body
+  is read. The whole request is bounded by the request timeout (504); its admission ticket is
+  given back only when the threads working on it have really finished.
 - Prepare (a small thread pool): decode + letterbox (the training decoder), depth, text
-  embeddings (LRU cache). Then the request joins the batching queue.
-- Dynamic batching (the event loop's batcher task): the first queued request opens a batch;
-  while more admitted requests are on their way it waits up to MASKGRASP_BATCH_WINDOW_MS for
-  them, up to MASKGRASP_MAX_BATCH_SIZE requests, then one pipeline run (one image-encoder run
-  over the frames, one decoder run over every frame × prompt row) serves them all. A lone
-  request (nothing else admitted) never waits and is prepared and run in one thread hop; a
-  window of 0 (the default: batching does not pay on this 2-core CPU, service/settings.py)
-  runs every request alone, its decoding overlapping the previous request's model run. When a batch fails, each of its
-  requests is rerun alone, so one bad request gets its 500 and its batch-mates their answers.
+  embeddings (LRU cache); the preparing thread puts the request in the batching queue itself.
+- Inference threads take the next batch from the queue as soon as a run ends, with no event
+  loop round trip in between (service/batching.py); the loop only submits requests and settles
+  answers (one wake-up per batch). A lone request (nothing else admitted or in the threads) is
+  prepared and run by an inference thread, one thread hop.
+- Dynamic batching: a batch is the oldest queued request and, while more admitted requests are
+  on their way, whatever arrives within MASKGRASP_BATCH_WINDOW_MS, up to
+  MASKGRASP_MAX_BATCH_SIZE requests; one pipeline run (one image-encoder run over the frames,
+  one decoder run over every frame × prompt row) serves them all. A window of 0 (the default:
+  batching does not pay on a CPU, service/settings.py) runs every request alone, its decoding
+  overlapping the previous request's model run. When a batch fails, each of its requests is
+  rerun alone, so one bad request gets its 500 and its batch-mates their answers.
 """
 
 from __future__ import annotations
 
 import asyncio
-import functools
 import logging
 import threading
 import time
@@ -50,6 +53,7 @@ from maskgrasp.pipeline import (
 from maskgrasp.sessions import SessionSettings
 from service import pose
 from service.admission import Admission, Ticket
+from service.batching import BatchQueue
 from service.errors import ApiError
 from service.images import configure_pillow, decode_upload
 from service.metrics import ServiceMetrics
@@ -82,13 +86,22 @@ class Prepared:
     timing_ms: dict[str, float]
 
 
-@dataclass
+@dataclass(eq=False)
 class Job:
-    """A prepared request waiting for (or in) a batch."""
+    """A request on its way through the threads: prepared (or not yet, when alone), queued,
+    run, then settled on its event loop."""
 
-    prepared: Prepared
-    deadline: float
+    query: GraspQuery
+    deadline: float  # time.perf_counter() after which its 504 has been sent
+    loop: asyncio.AbstractEventLoop
     future: asyncio.Future[Outcome]
+    prepared: Prepared | None = None
+    ticket: Ticket | None = None  # held until the threads are done with it
+    staged: bool = False  # put in the batch queue (counted there until settled)
+
+
+# What a thread answers a job with: an Outcome, an error, or None for "timed out, not run".
+Answer = Outcome | BaseException | None
 
 
 class Engine:
@@ -102,16 +115,21 @@ class Engine:
         self.startup_s: float | None = None
         self.cache = TextEmbeddingCache(settings.text_cache_size)
         self.prepare_pool = ThreadPoolExecutor(PREPARE_THREADS, thread_name_prefix="prepare")
-        self.executor = ThreadPoolExecutor(
-            max_workers=settings.max_concurrent_inferences, thread_name_prefix="inference"
-        )
         self.admission = Admission(
             settings.max_concurrent_inferences + settings.max_queued_requests
         )
-        self._queue: asyncio.Queue[Job] | None = None
-        self._batcher: asyncio.Task[None] | None = None
-        self._slots: asyncio.Semaphore | None = None
-        self._in_batches = 0  # requests taken from the queue whose batch has not finished
+        self.batches: BatchQueue[Job] = BatchQueue(
+            settings.batch_window_ms / 1000.0,
+            settings.max_batch_size,
+            lambda: self.admission.admitted,
+        )
+        self._submitted = 0  # requests handed to the threads and not yet settled (event loop)
+        self._inference_threads = [
+            threading.Thread(target=self._infer_forever, name=f"inference-{index}", daemon=True)
+            for index in range(settings.max_concurrent_inferences)
+        ]
+        for thread in self._inference_threads:
+            thread.start()
         self._loader: threading.Thread | None = None
         configure_pillow(settings.max_image_pixels)
 
@@ -163,10 +181,11 @@ class Engine:
             self._loader.join(timeout_s)
 
     def shutdown(self) -> None:
-        if self._batcher is not None:
-            self._batcher.cancel()
+        """Finish what was submitted (prepare, then every queued batch), then stop the threads."""
         self.prepare_pool.shutdown(wait=True, cancel_futures=False)
-        self.executor.shutdown(wait=True, cancel_futures=False)
+        self.batches.close()
+        for thread in self._inference_threads:
+            thread.join()
 
     # --- admission ---------------------------------------------------------------------------
 
@@ -195,74 +214,34 @@ class Engine:
                 ticket.release()
 
     async def _run_admitted(self, query: GraspQuery, started: float, ticket: Ticket) -> Outcome:
-        deadline = started + self.settings.request_timeout_s
         loop = asyncio.get_running_loop()
-        slots = self._ensure_batcher()
-        if self.admission.admitted <= 1 and not self._in_batches and not slots.locked():
-            # Alone: nothing to batch with, so prepare and run in one thread hop.
-            await slots.acquire()
-            return await self._run_alone(query, deadline, ticket, slots)
+        job = Job(query, started + self.settings.request_timeout_s, loop, loop.create_future())
+        # Alone (nothing else admitted or in the threads): an inference thread prepares and
+        # runs it, one thread hop; otherwise a prepare thread decodes it while the model runs.
+        alone = self.admission.admitted <= 1 and self._submitted == 0
         try:
-            prepared = loop.run_in_executor(self.prepare_pool, self.prepare, query)
-        except RuntimeError:  # the pool is shutting down
+            if alone:
+                job.staged = True
+                self.batches.put(job)
+            else:
+                self.prepare_pool.submit(self._prepare_and_queue, job)
+        except RuntimeError:  # shutting down
             raise ApiError(503, "not_ready", "the service is shutting down") from None
-        # The admission is given back when the preparing thread and the batch are done, even if
-        # this request has timed out meanwhile.
+        # The admission is given back when the threads are done with the request (_settle),
+        # even if it has timed out meanwhile.
         ticket.hold()
-        prepared.add_done_callback(lambda _: ticket.release())
+        job.ticket = ticket
+        self._submitted += 1
         self.metrics.queued.inc()
         try:
-            ready = await asyncio.wait_for(
-                asyncio.shield(prepared), max(0.0, deadline - time.perf_counter())
-            )
-            job = Job(ready, deadline, loop.create_future())
-            ticket.hold()
-            job.future.add_done_callback(lambda _: ticket.release())
-            self._enqueue(job)
             return await asyncio.wait_for(
-                asyncio.shield(job.future), max(0.0, deadline - time.perf_counter())
+                asyncio.shield(job.future), max(0.0, job.deadline - time.perf_counter())
             )
         except TimeoutError:
             self.metrics.rejected.labels("timeout").inc()
             raise ApiError(504, "timeout", "the inference took too long") from None
         finally:
             self.metrics.queued.dec()
-
-    async def _run_alone(
-        self, query: GraspQuery, deadline: float, ticket: Ticket, slots: asyncio.Semaphore
-    ) -> Outcome:
-        loop = asyncio.get_running_loop()
-        self._in_batches += 1
-        try:
-            future = loop.run_in_executor(self.executor, self._prepare_and_infer, query)
-        except RuntimeError:  # the pool is shutting down
-            self._in_batches -= 1
-            slots.release()
-            raise ApiError(503, "not_ready", "the service is shutting down") from None
-        ticket.hold()
-
-        def thread_done(_: object) -> None:
-            self._in_batches -= 1
-            slots.release()
-            ticket.release()
-
-        future.add_done_callback(thread_done)
-        self.metrics.queued.inc()
-        try:
-            return await asyncio.wait_for(
-                asyncio.shield(future), max(0.0, deadline - time.perf_counter())
-            )
-        except TimeoutError:
-            self.metrics.rejected.labels("timeout").inc()
-            raise ApiError(504, "timeout", "the inference took too long") from None
-        finally:
-            self.metrics.queued.dec()
-
-    def _prepare_and_infer(self, query: GraspQuery) -> Outcome:
-        (answer,) = self._infer_batch([self.prepare(query)])
-        if isinstance(answer, ApiError):
-            raise answer
-        return answer
 
     # --- prepare (a pool thread) -------------------------------------------------------------
 
@@ -316,90 +295,78 @@ class Engine:
         }
         return Prepared(Query(frame, list(query.prompts), options, embeddings), cached, timing)
 
-    # --- the batching queue (event loop) -----------------------------------------------------
+    # --- the batching queue (threads; service/batching.py) -----------------------------------
 
-    def _ensure_batcher(self) -> asyncio.Semaphore:
-        """The queue, model-run slots and batcher task of the running event loop."""
-        if self._queue is None or self._batcher is None or self._batcher.done():
-            self._queue = asyncio.Queue()
-            self._slots = asyncio.Semaphore(self.settings.max_concurrent_inferences)
-            self._in_batches = 0
-            self._batcher = asyncio.get_running_loop().create_task(self._batch_forever())
-        assert self._slots is not None
-        return self._slots
+    def _prepare_and_queue(self, job: Job) -> None:
+        """A prepare-pool thread: prepare, then hand the job to the inference threads."""
+        try:
+            job.prepared = self.prepare(job.query)
+            job.staged = True
+            self.batches.put(job)
+        except RuntimeError as error:  # the queue closed: shutting down
+            job.staged = False
+            self._answer([(job, ApiError(503, "not_ready", f"shutting down: {error}"))])
+        except Exception as error:  # 4xx (ApiError), or anything else: the route's 500
+            self._answer([(job, error)])
 
-    def _enqueue(self, job: Job) -> None:
-        self._ensure_batcher()
-        assert self._queue is not None
-        self._queue.put_nowait(job)
-
-    def _more_coming(self, queue: asyncio.Queue[Job], batch: list[Job]) -> bool:
-        """Admitted requests neither queued nor in a batch yet (being read or prepared)."""
-        return self.admission.admitted - self._in_batches - queue.qsize() - len(batch) > 0
-
-    async def _batch_forever(self) -> None:
-        assert self._queue is not None and self._slots is not None
-        queue, slots = self._queue, self._slots
-        loop = asyncio.get_running_loop()
-        window_s = self.settings.batch_window_ms / 1000.0
-        limit = self.settings.max_batch_size if window_s > 0 else 1
-        while True:
-            await slots.acquire()
-            batch = [await queue.get()]
-            closes = loop.time() + window_s
-            while len(batch) < limit:
-                if not queue.empty():
-                    batch.append(queue.get_nowait())
-                    continue
-                remaining = closes - loop.time()
-                if remaining <= 0 or not self._more_coming(queue, batch):
-                    break
-                try:
-                    batch.append(await asyncio.wait_for(queue.get(), remaining))
-                except TimeoutError:
-                    break
-            now = time.perf_counter()
-            for job in batch:
-                if job.deadline <= now:  # answered 504 already: do not spend the model on it
-                    job.future.cancel()
-            live = [job for job in batch if not job.future.done()]
-            if not live:
-                slots.release()
-                continue
-            self._in_batches += len(live)
+    def _infer_forever(self) -> None:
+        """An inference thread: take a batch, run it, answer it, take the next."""
+        while (batch := self.batches.take()) is not None:
             try:
-                future = loop.run_in_executor(
-                    self.executor, self._infer_batch, [job.prepared for job in live]
-                )
-            except RuntimeError:  # the pool is shutting down
-                self._in_batches -= len(live)
-                slots.release()
-                for job in live:
-                    job.future.set_exception(ApiError(503, "not_ready", "shutting down"))
-                continue
-            future.add_done_callback(functools.partial(self._deliver, live))
+                answers = self._serve(batch)
+            except BaseException as error:  # never lose a job, nor this thread
+                logger.exception("inference thread failed")
+                answers = [(job, error) for job in batch]
+            self._answer(answers)
 
-    def _deliver(self, jobs: list[Job], done: asyncio.Future[list[Outcome | ApiError]]) -> None:
-        assert self._slots is not None
-        self._in_batches -= len(jobs)
-        self._slots.release()
-        error = done.exception()
-        answers: list[Outcome | ApiError] = (
-            [ApiError(500, "inference_failed", f"inference failed: {error}")] * len(jobs)
-            if error is not None
-            else done.result()
-        )
+    def _serve(self, batch: list[Job]) -> list[tuple[Job, Answer]]:
+        answers: list[tuple[Job, Answer]] = []
+        live: list[Job] = []
         now = time.perf_counter()
-        for job, answer in zip(jobs, answers, strict=True):
-            if job.future.done():
+        for job in batch:
+            if job.deadline <= now:  # answered 504 already: do not spend the model on it
+                answers.append((job, None))
                 continue
-            if job.deadline <= now:  # its 504 is sent; nobody reads this answer
-                job.future.cancel()
+            if job.prepared is None:  # a lone request: prepared here
+                try:
+                    job.prepared = self.prepare(job.query)
+                except Exception as error:  # 4xx (ApiError), or the route's 500
+                    answers.append((job, error))
+                    continue
+            live.append(job)
+        if live:
+            results = self._infer_batch([job.prepared for job in live if job.prepared])
+            answers += zip(live, results, strict=True)
+        return answers
+
+    def _answer(self, answers: list[tuple[Job, Answer]]) -> None:
+        """From a thread: settle these jobs on their event loops (one wake-up per loop)."""
+        by_loop: dict[asyncio.AbstractEventLoop, list[tuple[Job, Answer]]] = {}
+        for job, answer in answers:
+            by_loop.setdefault(job.loop, []).append((job, answer))
+        for loop, settled in by_loop.items():
+            try:
+                loop.call_soon_threadsafe(self._settle, settled)
+            except RuntimeError:  # that loop is closed: nobody waits for these answers
+                self.batches.settled(sum(job.staged for job, _ in settled))
+
+    def _settle(self, answers: list[tuple[Job, Answer]]) -> None:
+        """On the event loop: give the answers, the admission tickets and the counts back."""
+        self.batches.settled(sum(job.staged for job, _ in answers))
+        now = time.perf_counter()
+        for job, answer in answers:
+            self._submitted -= 1
+            if job.ticket is not None:
+                job.ticket.release()
+            future = job.future
+            if future.done():
                 continue
-            if isinstance(answer, ApiError):
-                job.future.set_exception(answer)
+            if answer is None or job.deadline <= now:  # its 504 is sent; nobody reads this
+                future.cancel()
+            elif isinstance(answer, BaseException):
+                future.set_exception(answer)
             else:
-                job.future.set_result(answer)
+                future.set_result(answer)
 
     # --- the model run (an inference thread) -------------------------------------------------
 

@@ -1,0 +1,77 @@
+"""The batching queue of service/engine.py, on the threads' side of the event loop.
+
+Prepared requests are put here by the thread that prepared them (a prepare-pool thread) and
+taken by the inference threads themselves, so consecutive model runs never wait for an event
+loop round trip (a busy loop, parsing and answering other requests, used to leave the model
+idle between runs). The event loop only submits work and settles answers.
+
+`take` forms a batch: the oldest job, then, with a window > 0, every job already waiting and,
+while more admitted requests are on their way (`admitted() - staged > 0`: being read or
+prepared), whatever arrives within the window, up to `limit` jobs. With a window of 0 every
+job runs alone. `staged` counts jobs put here and not yet settled on the loop (`settled`), the
+way the admission ticket counts them, so a finished batch is not mistaken for one coming.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Generic, TypeVar
+
+T = TypeVar("T")
+
+
+class BatchQueue(Generic[T]):
+    def __init__(self, window_s: float, limit: int, admitted: Callable[[], int]) -> None:
+        self.window_s = window_s
+        self.limit = limit if window_s > 0 else 1
+        self._admitted = admitted  # read without a lock: an estimate is enough for a window
+        self._cond = threading.Condition()
+        self._pending: deque[T] = deque()
+        self._staged = 0
+        self._closed = False
+
+    @property
+    def staged(self) -> int:
+        return self._staged
+
+    def put(self, job: T) -> None:
+        """Queue a job; RuntimeError once closed."""
+        with self._cond:
+            if self._closed:
+                raise RuntimeError("the batch queue is closed")
+            self._pending.append(job)
+            self._staged += 1
+            self._cond.notify()
+
+    def settled(self, count: int) -> None:
+        """`count` staged jobs have been answered (called from the event loop)."""
+        with self._cond:
+            self._staged -= count
+
+    def take(self) -> list[T] | None:
+        """The next batch (blocks); None once closed and drained."""
+        with self._cond:
+            while not self._pending:
+                if self._closed:
+                    return None
+                self._cond.wait()
+            batch = [self._pending.popleft()]
+            closes = time.monotonic() + self.window_s
+            while len(batch) < self.limit:
+                if self._pending:
+                    batch.append(self._pending.popleft())
+                    continue
+                remaining = closes - time.monotonic()
+                if remaining <= 0 or self._admitted() - self._staged <= 0 or self._closed:
+                    break
+                self._cond.wait(remaining)
+            return batch
+
+    def close(self) -> None:
+        """No more puts; `take` drains what is queued, then returns None."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
