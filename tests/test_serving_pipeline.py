@@ -196,3 +196,27 @@ def test_model_route_names_the_execution_provider(default_model_dir: Path) -> No
     assert runtime["execution_provider"] == "CPUExecutionProvider"
     assert runtime["batch_window_ms"] == 0.0 and runtime["max_batch_size"] == 8
     assert described["card"]["card_format"] == 1
+
+
+def test_model_input_lookup_equals_training_normalisation() -> None:
+    """The service's uint8 lookup (maskgrasp.preprocess.normalise_uint8) gives training's
+    `normalise(warp_image(...))` bit for bit, on every uint8 value and odd picture sizes."""
+    from maskgrasp.geometry import Letterbox
+    from maskgrasp.preprocess import letterbox_matrix, model_input, normalise, warp_image
+
+    mean = np.array([0.485, 0.456, 0.406], np.float32)
+    std = np.array([0.229, 0.224, 0.225], np.float32)
+    rng = np.random.default_rng(3)
+    every_value = np.arange(256 * 3, dtype=np.int64).reshape(16, 16, 3) % 256
+    pictures = [every_value.astype(np.uint8)] + [
+        rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+        for height, width in ((480, 640), (31, 517), (224, 224))
+    ]
+    for picture in pictures:
+        served, box = model_input(picture, 224, mean, std)
+        height, width = picture.shape[:2]
+        assert box == Letterbox.fit(width, height, 224)
+        pixels = warp_image(picture, letterbox_matrix(box, width, height), 224)
+        trained = normalise(pixels, mean, std)
+        assert served.dtype == trained.dtype == np.float32
+        np.testing.assert_array_equal(served[0], trained)
