@@ -21,6 +21,11 @@ batching on (MASKGRASP_BATCH_WINDOW_MS=MS) and prints its c=1 p50 over the defau
 its c=8 efficiency.
 Writes load.json, load.md and load.png to `--out` (default results/load/).
 
+Closed loops send each worker's requests on its own keep-alive connection (h11,
+bench.load_http.KeepAliveConnection; `--client httpx` for the Python client instead): httpx
+spends ~2.7 ms of client CPU per request here, on the cores the server uses, which would count
+in the c=1 p50 and take CPU from the service at c=8 (measured: 0.5 ms per request with h11).
+
 The overload burst sends each request on its own connection with a minimal HTTP/1.1 client
 (h11 over asyncio streams), as that many separate clients would: httpx's connection pool
 spends seconds of client CPU dispatching 160 simultaneous requests (measured here: 503 p95
@@ -50,7 +55,7 @@ import httpx
 import numpy as np
 from PIL import Image, ImageDraw
 
-from bench.load_http import Sample, raw_post, raw_request
+from bench.load_http import KeepAliveConnection, RawRequest, Sample, raw_post, raw_request
 from bench.load_report import STAGES, fmt, print_level, print_summary, write_markdown, write_plot
 from maskgrasp_client import AsyncGraspClient, PreparedRequest, prepare_grasp_request
 
@@ -140,14 +145,31 @@ async def closed_loop(
     body_for: Callable[[int], PreparedRequest],
     concurrency: int,
     total: int,
+    lean: bool = False,
 ) -> tuple[list[Sample], float]:
-    """`concurrency` workers, each sending its next request as soon as the last one answered."""
+    """`concurrency` workers, each sending its next request as soon as the last one answered:
+    through httpx (`client`), or, `lean`, each on its own keep-alive connection
+    (bench.load_http.KeepAliveConnection: the same bytes, a fraction of httpx's client CPU)."""
     next_index = iter(range(total))
     samples: list[Sample] = []
+    # One encoding per distinct body; the body is kept with it, so its id is not reused.
+    encoded: dict[int, tuple[PreparedRequest, RawRequest]] = {}
+
+    def raw_for(body: PreparedRequest) -> RawRequest:
+        if id(body) not in encoded:
+            encoded[id(body)] = (body, raw_request(client.base_url, body, client.headers))
+        return encoded[id(body)][1]
 
     async def worker() -> None:
+        connection = KeepAliveConnection() if lean else None
         for index in next_index:
-            samples.append(await timed_post(client, body_for(index)))
+            body = body_for(index)
+            if connection is None:
+                samples.append(await timed_post(client, body))
+            else:
+                samples.append(await connection.post(raw_for(body)))
+        if connection is not None:
+            connection.close()
 
     start = time.perf_counter()
     await asyncio.gather(*(worker() for _ in range(concurrency)))
@@ -185,23 +207,26 @@ def body_factory(
     return lambda index: prepare_grasp_request(image, unique_prompt(index, nonce), top_k=top_k)
 
 
-async def warm_up(client: AsyncGraspClient, image: bytes, count: int, concurrency: int = 1) -> None:
+async def warm_up(
+    client: AsyncGraspClient, image: bytes, count: int, concurrency: int = 1, lean: bool = False
+) -> None:
     body = prepare_grasp_request(image, CACHED_PROMPT)
-    await closed_loop(client, lambda index: body, concurrency, count)
+    await closed_loop(client, lambda index: body, concurrency, count, lean)
 
 
 async def run_sweep(
     client: AsyncGraspClient, image: bytes, args: argparse.Namespace
 ) -> list[dict[str, Any]]:
     kinds = ["cached", "uncached"] if args.prompts == "both" else [args.prompts]
+    lean = args.client == "lean"
     nonce = int(uuid.uuid4().int % 10**6) * 1000
     levels = []
     for kind in kinds:
         for concurrency in args.concurrency:
-            await warm_up(client, image, concurrency, concurrency)
+            await warm_up(client, image, concurrency, concurrency, lean)
             total = max(args.requests, 4 * concurrency)
             samples, wall = await closed_loop(
-                client, body_factory(image, kind, nonce, args.top_k), concurrency, total
+                client, body_factory(image, kind, nonce, args.top_k), concurrency, total, lean
             )
             nonce += total
             levels.append(
@@ -218,8 +243,9 @@ async def run_multi_prompt(
     for count in args.multi_prompt:
         body = prepare_grasp_request(image, MULTI_PROMPTS[:count], top_k=args.top_k)
         same_body = constant(body)
-        await closed_loop(client, same_body, 1, 3)  # fills the text cache too
-        samples, wall = await closed_loop(client, same_body, 1, args.requests)
+        lean = args.client == "lean"
+        await closed_loop(client, same_body, 1, 3, lean)  # fills the text cache too
+        samples, wall = await closed_loop(client, same_body, 1, args.requests, lean)
         rows.append(
             summarise(samples, wall, mode="multi_prompt", prompts_per_request=count, concurrency=1)
         )
@@ -237,7 +263,9 @@ async def run_overload(
     client: AsyncGraspClient, image: bytes, args: argparse.Namespace
 ) -> dict[str, Any]:
     body = prepare_grasp_request(image, CACHED_PROMPT, top_k=args.top_k)
-    single, single_wall = await closed_loop(client, lambda index: body, 1, args.requests)
+    single, single_wall = await closed_loop(
+        client, lambda index: body, 1, args.requests, args.client == "lean"
+    )
     single_p50 = percentile([s.latency_ms for s in single if s.status == 200], 50)
     burst_size = max(args.concurrency)
     request = raw_request(client.base_url, body, client.headers)
@@ -487,6 +515,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     parser.add_argument("--waves", type=int, default=2, help="overload bursts")
     parser.add_argument("--top-k", type=int, default=5)
+    parser.add_argument(
+        "--client",
+        choices=["lean", "httpx"],
+        default="lean",
+        help="closed loops: a keep-alive h11 connection per worker (default; httpx's client "
+        "CPU, ~2.7 ms a request here, would be timed and take the server's cores) or httpx",
+    )
     parser.add_argument("--timeout", type=float, default=60.0)
     parser.add_argument(
         "--direct-model",

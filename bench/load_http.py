@@ -78,3 +78,67 @@ async def raw_post(request: RawRequest) -> Sample:
     latency = (time.perf_counter() - start) * 1000
     timing = json.loads(payload).get("timing_ms") if status == 200 else None
     return Sample(status, latency, timing)
+
+
+class KeepAliveConnection:
+    """One keep-alive HTTP/1.1 connection of a closed-loop worker (h11 over asyncio streams).
+
+    httpx's AsyncClient spends ~2.7 ms of client CPU per request here (measured: process time
+    of the load generator over 300 requests at concurrency 1), on the same 2 cores as the
+    server: it would lengthen the c=1 p50 and take CPU from the service at c=8. This client
+    sends the same bytes (built by httpx once, `raw_request`) for a fraction of that."""
+
+    def __init__(self) -> None:
+        self._reader: asyncio.StreamReader | None = None
+        self._writer: asyncio.StreamWriter | None = None
+        self._connection = h11.Connection(h11.CLIENT)
+
+    async def post(self, request: RawRequest) -> Sample:
+        start = time.perf_counter()
+        try:
+            status, payload = await self._exchange(request)
+        except (OSError, h11.ProtocolError, asyncio.IncompleteReadError):
+            self.close()
+            return Sample(0, (time.perf_counter() - start) * 1000, None)
+        latency = (time.perf_counter() - start) * 1000
+        timing = json.loads(payload).get("timing_ms") if status == 200 else None
+        return Sample(status, latency, timing)
+
+    async def _exchange(self, request: RawRequest) -> tuple[int, bytes]:
+        if self._writer is None:
+            self._reader, self._writer = await asyncio.open_connection(request.host, request.port)
+            self._connection = h11.Connection(h11.CLIENT)
+        assert self._reader is not None
+        connection = self._connection
+        head = h11.Request(method="POST", target="/grasp", headers=request.headers)
+        self._writer.write(
+            connection.send(head)
+            + connection.send(h11.Data(data=request.body))
+            + connection.send(h11.EndOfMessage())
+        )
+        status, chunks = 0, []
+        while True:
+            event = connection.next_event()
+            if event is h11.NEED_DATA:
+                data = await self._reader.read(65536)
+                if not data:
+                    raise OSError("the server closed the connection")
+                connection.receive_data(data)
+            elif isinstance(event, h11.Response):
+                status = event.status_code
+            elif isinstance(event, h11.Data):
+                chunks.append(bytes(event.data))
+            elif isinstance(event, h11.EndOfMessage):
+                break
+            elif isinstance(event, h11.ConnectionClosed):
+                raise OSError("the server closed the connection")
+        if connection.our_state is h11.DONE and connection.their_state is h11.DONE:
+            connection.start_next_cycle()
+        else:  # the server asked to close (Connection: close): a new one next time
+            self.close()
+        return status, b"".join(chunks)
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+        self._reader = self._writer = None
