@@ -10,8 +10,10 @@ when an inference thread was started, until that thread has finished too (a time
 answers 504 but its thread still occupies the CPU). Everything here runs on the event loop
 thread, so the counters need no lock.
 
-Used by service/app.py (``app.add_middleware(AdmissionMiddleware, engine=engine)``); the routes
-find their ticket with ``ticket_of(request.scope)``.
+Used by service/app.py (``app.add_middleware(AdmissionMiddleware, engine=engine,
+direct={"/grasp": serve_grasp})``); the routes find their ticket with ``ticket_of(request.scope)``.
+`direct` maps a path to a pure-ASGI handler that an admitted POST there is given straight to
+(service/routers/grasp.py's `serve_grasp`), past the router: FastAPI still declares the route.
 """
 
 from __future__ import annotations
@@ -66,9 +68,10 @@ def ticket_of(scope: Scope) -> Ticket | None:
 class AdmissionMiddleware:
     """503 at once for POST on the inference routes when the model is not ready or full."""
 
-    def __init__(self, app: ASGIApp, engine: Any) -> None:
+    def __init__(self, app: ASGIApp, engine: Any, direct: dict[str, ASGIApp] | None = None) -> None:
         self.app = app
         self.engine = engine  # service.engine.Engine (not imported: it imports this module)
+        self.direct = direct or {}
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if (
@@ -93,6 +96,6 @@ class AdmissionMiddleware:
             return
         scope["state"][TICKET_KEY] = ticket
         try:
-            await self.app(scope, receive, send)
+            await self.direct.get(scope["path"], self.app)(scope, receive, send)
         finally:
             ticket.release()

@@ -71,7 +71,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     ):
         app.include_router(router)
     # add_middleware puts each new one outside the previous ones.
-    app.add_middleware(AdmissionMiddleware, engine=engine)
+    app.add_middleware(AdmissionMiddleware, engine=engine, direct={"/grasp": grasp.serve_grasp})
     app.add_middleware(ServiceMiddleware, settings=settings, metrics=service_metrics)
     if settings.cors_origins:
         # Outermost, so preflights and error answers carry the CORS headers too.

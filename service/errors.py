@@ -64,6 +64,13 @@ def error_response(
     )
 
 
+def http_error_response(error: StarletteHTTPException) -> JSONResponse:
+    """Starlette's HTTPException (e.g. a malformed multipart body) in our shape."""
+    code = HTTP_CODES.get(error.status_code, "http_error")
+    message = str(error.detail) if error.detail else code
+    return error_response(error.status_code, code, message, dict(error.headers or {}))
+
+
 def _validation_message(error: RequestValidationError) -> str:
     parts = []
     for item in error.errors()[:5]:
@@ -83,9 +90,7 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, error: StarletteHTTPException) -> JSONResponse:
-        code = HTTP_CODES.get(error.status_code, "http_error")
-        message = str(error.detail) if error.detail else code
-        return error_response(error.status_code, code, message, dict(error.headers or {}))
+        return http_error_response(error)
 
     @app.exception_handler(Exception)
     async def unexpected_error(request: Request, error: Exception) -> JSONResponse:

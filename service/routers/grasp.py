@@ -14,12 +14,15 @@ from typing import Any
 import numpy as np
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException
+from starlette.responses import Response
+from starlette.types import Receive, Scope, Send
 
 from maskgrasp.pipeline import PromptResult
 from service import pose
 from service.admission import ticket_of
 from service.engine import Engine, Outcome
-from service.errors import GRASP_ERRORS
+from service.errors import GRASP_ERRORS, ApiError, error_response, http_error_response
 from service.parsing import parse_grasp_request
 from service.schemas import GraspResponse, MultiGraspResponse
 
@@ -133,3 +136,22 @@ async def detect_grasps(request: Request) -> JSONResponse:
         metrics.stage_latency.labels(stage).observe(value / 1000.0)
     metrics.stage_latency.labels("total").observe(total_ms / 1000.0)
     return JSONResponse(response_json(engine, outcome, query.multi, request, total_ms))
+
+
+async def serve_grasp(scope: Scope, receive: Receive, send: Send) -> None:
+    """``POST /grasp`` as a pure-ASGI handler, given each admitted request straight from
+    service/admission.py's middleware (service/app.py). The route above stays FastAPI's (the
+    OpenAPI schema; other methods get its 405), but its requests skip Starlette's exception
+    middleware, the router and FastAPI's request handling, ~20% of the event loop's Python per
+    request (py-spy, concurrency 1). The endpoint reads only the Request and parses the body
+    itself, so nothing it relies on is skipped; errors get the app handlers' answers
+    (service/errors.py), and anything unexpected the JSON 500 of ServiceMiddleware."""
+    request = Request(scope, receive, send)
+    response: Response
+    try:
+        response = await detect_grasps(request)
+    except ApiError as error:
+        response = error_response(error.status_code, error.code, error.message, error.headers)
+    except HTTPException as error:  # Starlette's, e.g. a malformed multipart body
+        response = http_error_response(error)
+    await response(scope, receive, send)
