@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
 
+from maskgrasp.pipeline import STAGES
+
 LATENCY_BUCKETS = (0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10)
 
 
@@ -35,6 +37,8 @@ class ServiceMetrics:
             buckets=LATENCY_BUCKETS,
             registry=self.registry,
         )
+        # The stages' children, looked up once (labels() takes a lock and builds a key).
+        self.stages = {stage: self.stage_latency.labels(stage) for stage in (*STAGES, "total")}
         self.cache_hits = Counter(
             "maskgrasp_text_cache_hits",
             "Prompts whose embedding came from the cache",

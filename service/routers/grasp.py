@@ -131,10 +131,10 @@ async def detect_grasps(request: Request) -> JSONResponse:
     query = await parse_grasp_request(request, engine.settings)
     outcome = await engine.run(query, started, ticket_of(request.scope))
     total_ms = (time.perf_counter() - started) * 1000.0
-    metrics = engine.metrics
+    stages = engine.metrics.stages
     for stage, value in outcome.timing_ms.items():
-        metrics.stage_latency.labels(stage).observe(value / 1000.0)
-    metrics.stage_latency.labels("total").observe(total_ms / 1000.0)
+        stages[stage].observe(value / 1000.0)
+    stages["total"].observe(total_ms / 1000.0)
     return JSONResponse(response_json(engine, outcome, query.multi, request, total_ms))
 
 
