@@ -352,6 +352,15 @@ class GraspPipeline:
 
         Returns each query's results and the batch's text / model / postprocess times in ms.
         """
+        outputs, timing = self.run_model(queries, cache)
+        return self.finish(queries, outputs, timing), timing
+
+    def run_model(
+        self, queries: Sequence[Query], cache: EmbeddingCache | None = None
+    ) -> tuple[dict[str, FloatArray], dict[str, float]]:
+        """`run`'s first half: text and the grasp network; the outputs go to `finish`.
+
+        (The service postprocesses one batch in another thread while the next batch runs.)"""
         started = time.perf_counter()
         embeddings: list[FloatArray] = []
         for query in queries:
@@ -361,7 +370,18 @@ class GraspPipeline:
         text_done = time.perf_counter()
         images = np.stack([query.frame.model_input for query in queries])  # [B,3,S,S]
         outputs = self.grasp_network(images, [len(query.prompts) for query in queries], embeddings)
-        model_done = time.perf_counter()
+        timing = {
+            TEXT: (text_done - started) * 1000.0,
+            MODEL: (time.perf_counter() - text_done) * 1000.0,
+        }
+        return outputs, timing
+
+    def finish(
+        self, queries: Sequence[Query], outputs: dict[str, FloatArray], timing: dict[str, float]
+    ) -> list[list[PromptResult]]:
+        """`run`'s second half: postprocess every row of `run_model`'s outputs (adds its time
+        to `timing`)."""
+        started = time.perf_counter()
         answers: list[list[PromptResult]] = []
         row = 0
         for query in queries:
@@ -372,13 +392,8 @@ class GraspPipeline:
                 )
                 row += 1
             answers.append(results)
-        finished = time.perf_counter()
-        timing = {
-            TEXT: (text_done - started) * 1000.0,
-            MODEL: (model_done - text_done) * 1000.0,
-            POSTPROCESS: (finished - model_done) * 1000.0,
-        }
-        return answers, timing
+        timing[POSTPROCESS] = (time.perf_counter() - started) * 1000.0
+        return answers
 
     def predict(
         self, image: NDArray[np.uint8], prompts: Sequence[str], **options: Any

@@ -1,4 +1,5 @@
-"""The batching queue of service/engine.py, on the threads' side of the event loop.
+"""The batching queue of service/engine.py, on the threads' side of the event loop, and the
+records a request goes through there (Prepared, Job, Outcome).
 
 Prepared requests are put here by the thread that prepared them (a prepare-pool thread) and
 taken by the inference threads themselves, so consecutive model runs never wait for an event
@@ -14,13 +15,61 @@ way the admission ticket counts them, so a finished batch is not mistaken for on
 
 from __future__ import annotations
 
+import asyncio
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Generic, TypeVar
 
+import numpy as np
+
+from maskgrasp.pipeline import PromptResult, Query
+from service import pose
+from service.admission import Ticket
+from service.parsing import GraspQuery
+
 T = TypeVar("T")
+
+
+@dataclass
+class Outcome:
+    width: int
+    height: int
+    results: list[PromptResult]
+    text_cached: list[bool]
+    poses: list[list[pose.GraspPose] | None]
+    timing_ms: dict[str, float]
+    attention: list[np.ndarray | None] = field(default_factory=list)  # [Hf,Wf] per prompt
+    batch_size: int = 1
+
+
+@dataclass
+class Prepared:
+    """A request decoded, letterboxed and with its text embeddings: ready for the model."""
+
+    query: Query
+    text_cached: list[bool]
+    timing_ms: dict[str, float]
+
+
+@dataclass(eq=False)
+class Job:
+    """A request on its way through the threads: prepared (or not yet, when alone), queued,
+    run, then settled on its event loop."""
+
+    query: GraspQuery
+    deadline: float  # time.perf_counter() after which its 504 has been sent
+    loop: asyncio.AbstractEventLoop
+    future: asyncio.Future[Outcome]
+    prepared: Prepared | None = None
+    ticket: Ticket | None = None  # held until the threads are done with it
+    staged: bool = False  # put in the batch queue (counted there until settled)
+
+
+# What a thread answers a job with: an Outcome, an error, or None for "timed out, not run".
+Answer = Outcome | BaseException | None
 
 
 class BatchQueue(Generic[T]):
@@ -36,6 +85,10 @@ class BatchQueue(Generic[T]):
     @property
     def staged(self) -> int:
         return self._staged
+
+    def waiting(self) -> int:
+        """Jobs queued and not yet taken (an estimate: read without the lock)."""
+        return len(self._pending)
 
     def put(self, job: T) -> None:
         """Queue a job; RuntimeError once closed."""

@@ -17,8 +17,10 @@ pipeline → engine → router.
   embeddings (LRU cache); the preparing thread puts the request in the batching queue itself.
 - Inference threads take the next batch from the queue as soon as a run ends, with no event
   loop round trip in between (service/batching.py); the loop only submits requests and settles
-  answers (one wake-up per batch). A lone request (nothing else admitted or in the threads) is
-  prepared and run by an inference thread, one thread hop.
+  answers (one wake-up per batch). When another batch waits, a run's postprocess is handed to
+  a prepare thread (maskgrasp.pipeline's `run_model` / `finish`, the two halves of `run`), so
+  the model starts the next batch at once. A lone request (nothing else admitted or in the
+  threads) is prepared, run and postprocessed by an inference thread: one thread hop.
 - Dynamic batching: a batch is the oldest queued request and, while more admitted requests are
   on their way, whatever arrives within MASKGRASP_BATCH_WINDOW_MS, up to
   MASKGRASP_MAX_BATCH_SIZE requests; one pipeline run (one image-encoder run over the frames,
@@ -35,7 +37,6 @@ import logging
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -53,7 +54,7 @@ from maskgrasp.pipeline import (
 from maskgrasp.sessions import SessionSettings
 from service import pose
 from service.admission import Admission, Ticket
-from service.batching import BatchQueue
+from service.batching import Answer, BatchQueue, Job, Outcome, Prepared
 from service.errors import ApiError
 from service.images import configure_pillow, decode_upload
 from service.metrics import ServiceMetrics
@@ -63,45 +64,6 @@ from service.text_cache import TextEmbeddingCache
 
 logger = logging.getLogger("service.engine")
 PREPARE_THREADS = 2
-
-
-@dataclass
-class Outcome:
-    width: int
-    height: int
-    results: list[PromptResult]
-    text_cached: list[bool]
-    poses: list[list[pose.GraspPose] | None]
-    timing_ms: dict[str, float]
-    attention: list[np.ndarray | None] = field(default_factory=list)  # [Hf,Wf] per prompt
-    batch_size: int = 1
-
-
-@dataclass
-class Prepared:
-    """A request decoded, letterboxed and with its text embeddings: ready for the model."""
-
-    query: Query
-    text_cached: list[bool]
-    timing_ms: dict[str, float]
-
-
-@dataclass(eq=False)
-class Job:
-    """A request on its way through the threads: prepared (or not yet, when alone), queued,
-    run, then settled on its event loop."""
-
-    query: GraspQuery
-    deadline: float  # time.perf_counter() after which its 504 has been sent
-    loop: asyncio.AbstractEventLoop
-    future: asyncio.Future[Outcome]
-    prepared: Prepared | None = None
-    ticket: Ticket | None = None  # held until the threads are done with it
-    staged: bool = False  # put in the batch queue (counted there until settled)
-
-
-# What a thread answers a job with: an Outcome, an error, or None for "timed out, not run".
-Answer = Outcome | BaseException | None
 
 
 class Engine:
@@ -310,16 +272,15 @@ class Engine:
             self._answer([(job, error)])
 
     def _infer_forever(self) -> None:
-        """An inference thread: take a batch, run it, answer it, take the next."""
+        """An inference thread: take a batch, run it, take the next (answers: `_finish`)."""
         while (batch := self.batches.take()) is not None:
             try:
-                answers = self._serve(batch)
+                self._serve(batch)
             except BaseException as error:  # never lose a job, nor this thread
                 logger.exception("inference thread failed")
-                answers = [(job, error) for job in batch]
-            self._answer(answers)
+                self._answer([(job, error) for job in batch])
 
-    def _serve(self, batch: list[Job]) -> list[tuple[Job, Answer]]:
+    def _serve(self, batch: list[Job]) -> None:
         answers: list[tuple[Job, Answer]] = []
         live: list[Job] = []
         now = time.perf_counter()
@@ -334,10 +295,45 @@ class Engine:
                     answers.append((job, error))
                     continue
             live.append(job)
-        if live:
-            results = self._infer_batch([job.prepared for job in live if job.prepared])
-            answers += zip(live, results, strict=True)
-        return answers
+        if not live:
+            self._answer(answers)
+            return
+        prepared = [job.prepared for job in live if job.prepared is not None]
+        pipeline = self.pipeline
+        if pipeline is None or not self.batches.waiting():
+            # Nothing waits for the model: postprocess here, no second thread hop.
+            answers += zip(live, self._infer_batch(prepared), strict=True)
+            self._answer(answers)
+            return
+        try:
+            outputs, timing = pipeline.run_model([job.query for job in prepared])
+        except Exception:  # onnxruntime failures: _infer_batch finds the request that fails
+            answers += zip(live, self._infer_batch(prepared), strict=True)
+            self._answer(answers)
+            return
+        # The next batch waits: postprocess this one in a prepare thread meanwhile.
+        try:
+            self.prepare_pool.submit(self._finish, live, prepared, outputs, timing, answers)
+        except RuntimeError:  # shutting down
+            self._finish(live, prepared, outputs, timing, answers)
+
+    def _finish(
+        self,
+        live: list[Job],
+        prepared: list[Prepared],
+        outputs: dict[str, np.ndarray],
+        timing: dict[str, float],
+        answers: list[tuple[Job, Answer]],
+    ) -> None:
+        assert self.pipeline is not None
+        try:
+            results = self.pipeline.finish([job.query for job in prepared], outputs, timing)
+            answers += zip(live, self._outcomes(prepared, results, timing), strict=True)
+        except Exception:  # rerun alone, as for a failed run: the others keep their answers
+            logger.exception("postprocess failed")
+            reruns = [answer for job in prepared for answer in self._infer_batch([job])]
+            answers += zip(live, reruns, strict=True)
+        self._answer(answers)
 
     def _answer(self, answers: list[tuple[Job, Answer]]) -> None:
         """From a thread: settle these jobs on their event loops (one wake-up per loop)."""
@@ -380,6 +376,11 @@ class Engine:
                 return [answer for job in jobs for answer in self._infer_batch([job])]
             logger.exception("inference failed")
             return [ApiError(500, "inference_failed", f"inference failed: {error}")]
+        return list(self._outcomes(jobs, answers, timing))
+
+    def _outcomes(
+        self, jobs: list[Prepared], answers: list[list[PromptResult]], timing: dict[str, float]
+    ) -> list[Outcome]:
         return [
             Outcome(
                 width=job.query.frame.width,
