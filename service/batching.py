@@ -80,6 +80,7 @@ class BatchQueue(Generic[T]):
         self._cond = threading.Condition()
         self._pending: deque[T] = deque()
         self._staged = 0
+        self._forming = False  # a thread is collecting a batch's window
         self._closed = False
 
     @property
@@ -97,7 +98,7 @@ class BatchQueue(Generic[T]):
                 raise RuntimeError("the batch queue is closed")
             self._pending.append(job)
             self._staged += 1
-            self._cond.notify()
+            self._cond.notify_all()  # the thread forming a batch, or an idle one
 
     def settled(self, count: int) -> None:
         """`count` staged jobs have been answered (called from the event loop)."""
@@ -105,22 +106,30 @@ class BatchQueue(Generic[T]):
             self._staged -= count
 
     def take(self) -> list[T] | None:
-        """The next batch (blocks); None once closed and drained."""
+        """The next batch (blocks); None once closed and drained. One thread at a time forms a
+        batch (the others wait), so concurrent inference threads do not split a window's
+        requests between them."""
         with self._cond:
-            while not self._pending:
-                if self._closed:
+            while not self._pending or self._forming:
+                if self._closed and not self._pending:
                     return None
                 self._cond.wait()
             batch = [self._pending.popleft()]
-            closes = time.monotonic() + self.window_s
-            while len(batch) < self.limit:
-                if self._pending:
-                    batch.append(self._pending.popleft())
-                    continue
-                remaining = closes - time.monotonic()
-                if remaining <= 0 or self._admitted() - self._staged <= 0 or self._closed:
-                    break
-                self._cond.wait(remaining)
+            self._forming = True
+            try:
+                closes = time.monotonic() + self.window_s
+                while len(batch) < self.limit:
+                    if self._pending:
+                        batch.append(self._pending.popleft())
+                        continue
+                    remaining = closes - time.monotonic()
+                    if remaining <= 0 or self._admitted() - self._staged <= 0 or self._closed:
+                        break
+                    self._cond.wait(remaining)
+            finally:
+                self._forming = False
+                if self._pending or self._closed:
+                    self._cond.notify_all()
             return batch
 
     def close(self) -> None:

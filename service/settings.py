@@ -78,17 +78,24 @@ class Settings(BaseSettings):
     # Dynamic batching: requests that arrive within the window share one image-encoder and
     # one decoder run, up to max_batch_size requests. The window is only waited on while more
     # admitted requests are on their way, so a lone request never waits; 0 turns batching off.
-    # Off by default: on this 2-core CPU a batch costs as much per frame as batch-1 runs (the
-    # image encoder's CPU time per frame does not drop), so batching only adds waiting; with
-    # it off, decoding overlaps the model and 8 clients get > 1 model time per request
-    # (README "Service performance"). Batching is for accelerators (MASKGRASP_PROVIDERS).
+    # Off by default: on this 2-core CPU a batch costs as much per frame as batch-1 runs (CPU
+    # time per frame 16.6 / 16.6 / 16.8 / 18.1 ms at batch 1 / 2 / 4 / 8), so batching only
+    # adds waiting; with it off, decoding and postprocessing overlap the model runs (README
+    # "Service performance"). Batching is for accelerators (MASKGRASP_PROVIDERS).
     batch_window_ms: float = Field(default=0.0, ge=0.0, le=1000.0)
     max_batch_size: int = Field(default=8, ge=1, le=256, description="requests per model run")
 
-    # Overload: model runs (batches) at most this many at once; beyond the queue answer 503 at once.
-    # Eight waiting keeps an accepted request within ~9 model runs of its arrival (the load
-    # target is p99 <= 15x the single-request p50) and still serves 8 concurrent clients.
-    max_concurrent_inferences: int = Field(default=1, ge=1, le=64)
+    # Overload: model runs (batches) at most this many at once (that many inference threads on
+    # the same sessions); beyond the queue answer 503 at once. Two: a lone request still gets
+    # both intra-op threads, and under load two runs share the cores. One 2-thread run keeps
+    # ~1.1-1.2 of 2 cores busy (CPU time per frame 16.6 ms vs 14.6 ms wall), two concurrent
+    # runs cost 16.0 CPU-ms per frame, and the server's CPU per request at concurrency 8 was
+    # the same with 1 or 2 (20.5 / 20.5 and 22.9 / 22.0 ms, bench.load's load): so one slot
+    # caps throughput at 1 / model time with cores to spare, two are bounded by the CPU.
+    # MASKGRASP_MAX_CONCURRENT_INFERENCES=1 runs one at a time, as before.
+    # Eight waiting keeps an accepted request within ~5 model-run pairs of its arrival (the
+    # load target is p99 <= 15x the single-request p50) and still serves 8 concurrent clients.
+    max_concurrent_inferences: int = Field(default=2, ge=1, le=64)
     max_queued_requests: int = Field(default=8, ge=0, le=10_000)
     retry_after_s: int = Field(default=1, ge=0)
 
