@@ -1,8 +1,10 @@
-"""One timed request of bench.load: `Sample`, and the minimal HTTP/1.1 client of the burst.
+"""How bench.load sends requests: `Sample`, the closed and open loops, and two minimal
+HTTP/1.1 clients (h11 over asyncio streams).
 
-The overload burst sends each request on its own connection (h11 over asyncio streams), as
-that many separate clients would; httpx's pool would time the load generator instead (see
-bench/load.py's docstring).
+The overload burst sends each request on its own connection (`raw_post`), as that many
+separate clients would; closed loops give each worker one keep-alive connection
+(`KeepAliveConnection`) unless `--client httpx`. httpx's pool would time the load generator
+instead (see bench/load.py's docstring).
 """
 
 from __future__ import annotations
@@ -10,13 +12,14 @@ from __future__ import annotations
 import asyncio
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import h11
 import httpx
 
-from maskgrasp_client import PreparedRequest
+from maskgrasp_client import AsyncGraspClient, PreparedRequest
 
 
 @dataclass
@@ -142,3 +145,70 @@ class KeepAliveConnection:
         if self._writer is not None:
             self._writer.close()
         self._reader = self._writer = None
+
+
+async def timed_post(client: AsyncGraspClient, body: PreparedRequest) -> Sample:
+    start = time.perf_counter()
+    try:
+        response = await client.send_prepared(body)
+    except httpx.HTTPError:
+        return Sample(0, (time.perf_counter() - start) * 1000, None)
+    latency = (time.perf_counter() - start) * 1000
+    timing = None
+    if response.status_code == 200:
+        timing = response.json().get("timing_ms")
+    return Sample(response.status_code, latency, timing)
+
+
+async def closed_loop(
+    client: AsyncGraspClient,
+    body_for: Callable[[int], PreparedRequest],
+    concurrency: int,
+    total: int,
+    lean: bool = False,
+) -> tuple[list[Sample], float]:
+    """`concurrency` workers, each sending its next request as soon as the last one answered:
+    through httpx (`client`), or, `lean`, each on its own keep-alive connection
+    (bench.load_http.KeepAliveConnection: the same bytes, a fraction of httpx's client CPU)."""
+    next_index = iter(range(total))
+    samples: list[Sample] = []
+    # One encoding per distinct body; the body is kept with it, so its id is not reused.
+    encoded: dict[int, tuple[PreparedRequest, RawRequest]] = {}
+
+    def raw_for(body: PreparedRequest) -> RawRequest:
+        if id(body) not in encoded:
+            encoded[id(body)] = (body, raw_request(client.base_url, body, client.headers))
+        return encoded[id(body)][1]
+
+    async def worker() -> None:
+        connection = KeepAliveConnection() if lean else None
+        for index in next_index:
+            body = body_for(index)
+            if connection is None:
+                samples.append(await timed_post(client, body))
+            else:
+                samples.append(await connection.post(raw_for(body)))
+        if connection is not None:
+            connection.close()
+
+    start = time.perf_counter()
+    await asyncio.gather(*(worker() for _ in range(concurrency)))
+    return samples, time.perf_counter() - start
+
+
+async def open_loop(
+    client: AsyncGraspClient,
+    body_for: Callable[[int], PreparedRequest],
+    rate: float,
+    duration: float,
+) -> tuple[list[Sample], float]:
+    """Requests started at a fixed rate whatever the answers do (no coordinated omission)."""
+    tasks: list[asyncio.Task[Sample]] = []
+    start = time.perf_counter()
+    for index in range(int(rate * duration)):
+        delay = start + index / rate - time.perf_counter()
+        if delay > 0:
+            await asyncio.sleep(delay)
+        tasks.append(asyncio.create_task(timed_post(client, body_for(index))))
+    samples = list(await asyncio.gather(*tasks))
+    return samples, time.perf_counter() - start
