@@ -1,4 +1,4 @@
-"""The grasp stage's fast path: frozen features from the view pool, bf16 and channels-last.
+"""The grasp stage's fast path: frozen features from the view pool, a bf16 trunk, channels-last.
 
 `maskgrasp.train` uses it by default (`data.fast_path = "auto"`) for MaskGrasp recipes whose
 backbone is frozen, on CPU: the pool of pre-rendered views and their cached frozen features
@@ -73,21 +73,15 @@ def view_recipe(recipe: dict[str, Any], input_size: int) -> ViewRecipe:
 class CachedForward(nn.Module):
     """MaskGrasp.forward_frozen as a module of its own, so DDP synchronises its gradients."""
 
-    def __init__(
-        self,
-        model: nn.Module,
-        shapes: list[tuple[int, ...]],
-        channels_last: bool,
-        dtype: torch.dtype = torch.float32,
-    ):
+    def __init__(self, model: nn.Module, shapes: list[tuple[int, ...]], channels_last: bool):
         super().__init__()
         self.model: Any = model
-        self.shapes, self.channels_last, self.dtype = shapes, channels_last, dtype
+        self.shapes, self.channels_last = shapes, channels_last
 
     def forward(
         self, frozen: torch.Tensor, text_tokens: torch.Tensor, text_mask: torch.Tensor
     ) -> dict[str, torch.Tensor]:
-        features = split_frozen(frozen, self.shapes, self.channels_last, self.dtype)
+        features = split_frozen(frozen, self.shapes, self.channels_last, torch.float32)
         result: dict[str, torch.Tensor] = self.model.forward_frozen(
             features, text_tokens, text_mask
         )
@@ -159,26 +153,28 @@ def coverage(pool: ViewPool, seed: int, samples: int) -> dict[str, int]:
     return {"views_seen": int(samples), "scenes_seen": int(scenes.numel())}
 
 
-def forward_dtype(precision: str) -> torch.dtype:
+def trunk_dtype(precision: str) -> torch.dtype | None:
+    """train.precision -> the proposal trunk's autocast dtype (None = fp32 throughout)."""
     if precision not in ("fp32", "bf16"):
         raise ValueError(f"train.precision must be fp32 or bf16, got {precision!r}")
-    return torch.bfloat16 if precision == "bf16" else torch.float32
+    return torch.bfloat16 if precision == "bf16" else None
 
 
 @contextlib.contextmanager
-def autocast(precision: str, device: torch.device) -> Iterator[None]:
-    """The training forward's numerics: bf16 autocast (oneDNN uses AMX here) or fp32, and on
-    CPU the plain ("math") attention kernel, which trains these short sequences (M = 64
-    proposals, a few text tokens) ~13% faster per step than the flash kernel's backward."""
-    dtype = forward_dtype(precision)
+def numerics(core: Any, precision: str, device: torch.device) -> Iterator[None]:
+    """The grasp stage's training numerics.
+
+    bf16 runs only the proposal head's convolutional trunk under autocast (oneDNN uses AMX
+    here; ProposalHead.trunk_dtype): with the whole forward in bf16, 200-step runs ended 7-10%
+    above fp32's loss, the dense predictions, rectangles and scores needing more than bf16's
+    8 bits. On CPU the plain ("math") attention kernel trains these short sequences (M = 64
+    proposals, a few text tokens) ~13% faster per step than the flash kernel's backward.
+    """
+    head = getattr(core, "proposal_head", None)
     with contextlib.ExitStack() as stack:
-        if dtype == torch.bfloat16:
-            stack.enter_context(torch.autocast(device.type, dtype=dtype))
+        if head is not None:
+            head.trunk_dtype = trunk_dtype(precision)
+            stack.callback(setattr, head, "trunk_dtype", None)
         if device.type == "cpu":
             stack.enter_context(sdpa_kernel(SDPBackend.MATH))
         yield
-
-
-def as_float32(outputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """The losses run in fp32 whatever the forward's precision."""
-    return {k: v.float() if v.is_floating_point() else v for k, v in outputs.items()}

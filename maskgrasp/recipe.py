@@ -61,7 +61,13 @@ DEFAULT_RECIPE: dict[str, Any] = {
         # Start from these weights (a checkpoint, or an exported model folder: its checkpoint.pt,
         # else read back from its ONNX graphs); the model is the checkpoint's, the optimiser new.
         "init_from": "",
-        # Forward precision (bf16 = autocast, AMX on this CPU; losses stay fp32) and memory format.
+        # Start the grasp stage from this checkpoint's segmentation extractor (its backbone and
+        # segmentation head; e.g. another run's segmentation_last.pt) and skip the segmentation
+        # stage: the ablations and same-budget comparisons share one extractor this way, even
+        # when their grasp-stage parts differ. The rest starts from this recipe's initialisation.
+        "extractor_from": "",
+        # bf16 = the proposal head's convolutional trunk under autocast (AMX on this CPU; the
+        # rest and the losses stay fp32: maskgrasp.fastpath.numerics); memory format.
         "precision": "fp32",
         "channels_last": False,
         # BatchNorm keeps its statistics (eval mode) while the rest trains: read-back weights

@@ -39,11 +39,9 @@ from tqdm import tqdm
 from maskgrasp.data.stream import make_loader, to_device
 from maskgrasp.fastpath import (
     CachedForward,
-    as_float32,
-    autocast,
     coverage,
-    forward_dtype,
     make_pool_loader,
+    numerics,
     prepare_pool,
     uses_fast_path,
 )
@@ -51,6 +49,7 @@ from maskgrasp.losses import maskgrasp_losses, segmentation_loss
 from maskgrasp.model.registry import build_model, config_dict
 from maskgrasp.recipe import load_recipe
 from maskgrasp.text import TextEncoder
+from maskgrasp.warmstart import initial_weights, load_extractor
 
 GRASP_LOSS_KEYS = ("grasp", "correspondence", "proposal_heat", "presence", "positive_fraction")
 
@@ -167,12 +166,7 @@ def run_stage(
             handle.write(json.dumps(record) + "\n")
     trained: nn.Module = SegmentationForward(core) if stage == "segmentation" else core
     if pool is not None:
-        trained = CachedForward(
-            core,
-            pool.feature_meta()["shapes"],
-            channels_last,
-            forward_dtype(str(train["precision"])),
-        )
+        trained = CachedForward(core, pool.feature_meta()["shapes"], channels_last)
     if world > 1:
         trained = nn.parallel.DistributedDataParallel(
             trained, device_ids=[device.index] if device.type == "cuda" else None
@@ -220,13 +214,12 @@ def run_stage(
             )
         else:
             tokens, mask = text.encode(batch["prompt"])
-            with autocast(precision, device):
+            with numerics(core, precision, device):
                 outputs = trained(
                     batch["frozen" if pool is not None else "image"],
                     tokens.to(device),
                     mask.to(device),
                 )
-            outputs = as_float32(outputs)
             if hasattr(core, "compute_losses"):
                 losses = core.compute_losses(outputs, batch)
             else:
@@ -301,21 +294,6 @@ def select_device(name: str, local_rank: int) -> torch.device:
     return torch.device(name)
 
 
-def initial_weights(recipe: dict[str, Any]) -> dict[str, Any] | None:
-    """train.init_from's checkpoint, or None; its model name and config replace [model]'s."""
-    source = str(recipe["train"].get("init_from") or "")
-    if not source:
-        return None
-    from export.readback import load_weights
-
-    checkpoint = load_weights(source)
-    # [model.config] may still change training switches (freeze_backbone, ...) on top.
-    config = {**checkpoint["config"], **recipe["model"].get("config", {})}
-    recipe["model"] = {"name": checkpoint["model_name"], "config": config}
-    config["pretrained_backbone"] = False  # the checkpoint holds the backbone's weights
-    return checkpoint
-
-
 def train(recipe: dict[str, Any]) -> Path:
     """Run both stages; returns the path of the final small checkpoint (model.pt)."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
@@ -347,6 +325,11 @@ def train(recipe: dict[str, Any]) -> Path:
         device=device,
         embedding_cache=text_settings.get("embedding_cache") or None,
     )
+    extractor = str(recipe["train"]["extractor_from"])
+    if extractor:
+        copied = load_extractor(model, extractor)
+        if rank == 0:
+            print(f"segmentation extractor from {extractor} ({copied} tensors)")
     state: dict[str, Any] = {}
     last = out_dir / "last.pt"
     if recipe["train"].get("resume", True) and last.is_file():
@@ -358,7 +341,8 @@ def train(recipe: dict[str, Any]) -> Path:
     timings: dict[str, float] = {}
     stages = ["grasp"]
     core_config = getattr(model, "config", None)
-    if hasattr(model, "set_stage") and getattr(core_config, "use_segmentation", False):
+    pretrain = getattr(core_config, "use_segmentation", False) and not extractor
+    if hasattr(model, "set_stage") and pretrain:
         stages.insert(0, "segmentation")
     if state.get("stage") == "grasp":
         stages = ["grasp"]

@@ -4,6 +4,8 @@
   gradients as running the whole model on the view's image (relative difference <= 1e-4);
 - the pool is keyed by what invalidates it and resumes a half-built build chunk by chunk;
 - a run on the fast path resumes mid-stage without repeating a step, and logs its coverage;
+- a bf16 trunk (train.precision = "bf16", the shipped recipe's) ends a 200-step run within 2%
+  of fp32's loss.
 
     python -m pytest -q tests/test_fastpath.py
 """
@@ -28,7 +30,7 @@ from maskgrasp.data.pool import (
 )
 from maskgrasp.data.scene import GENERATOR_V1
 from maskgrasp.data.views import ViewRecipe, render_views
-from maskgrasp.fastpath import CachedForward, as_float32
+from maskgrasp.fastpath import CachedForward
 from maskgrasp.losses import maskgrasp_losses
 from maskgrasp.model.registry import build_model
 from maskgrasp.text import TextEncoder
@@ -36,6 +38,7 @@ from maskgrasp.train import load_recipe, train
 
 REPO = Path(__file__).resolve().parents[1]
 SMOKE = REPO / "configs" / "smoke.toml"
+LONG = REPO / "configs" / "maskgrasp_long.toml"
 SMALL = {"input_size": 128, "num_proposals": 32, "proposal_channels": 48}
 
 
@@ -100,7 +103,7 @@ def test_cached_features_give_the_same_losses_and_gradients(
     )
     fast = CachedForward(model, shapes, channels_last=False)
     result, grads = losses_and_gradients(
-        lambda: maskgrasp_losses(as_float32(fast(cached["frozen"], tokens, mask)), cached, 4, 16.0)
+        lambda: maskgrasp_losses(fast(cached["frozen"], tokens, mask), cached, 4, 16.0)
     )
     assert reference["positive_fraction"] > 0  # the comparison covers the matched-proposal terms
     for key, value in reference.items():
@@ -163,3 +166,33 @@ def test_a_fast_path_run_resumes_and_logs_its_coverage(tmp_path: Path) -> None:
     assert grasp[-1]["scenes_seen"] == 6
     pools = [r for r in records if r["stage"] == "pool"]
     assert pools[0]["views_built"] == 6 and pools[1]["views_built"] == 0  # built once
+
+
+@pytest.mark.slow
+def test_a_bf16_trunk_ends_a_short_run_within_two_percent_of_fp32(tmp_path: Path) -> None:
+    """The shipped long recipe's model, train.precision = "bf16" against fp32, each view seen
+    about as often as in the long recipe (~2 times). Many passes over a few views (64 scenes,
+    25 epochs) are another regime: there bf16 ends 2-5% above fp32 (docs/training.md)."""
+
+    def final_loss(precision: str) -> float:
+        recipe = load_recipe(
+            LONG,
+            [
+                f"run.out_dir={tmp_path / precision}",
+                f"data.pool_dir={tmp_path / 'pools'}",  # one pool for both runs
+                "data.pool_scenes=400",
+                "segmentation.steps=2",
+                "segmentation.batch_size=2",
+                "train.steps=200",
+                "train.batch_size=8",
+                "train.log_every=20",
+                f'train.precision="{precision}"',
+            ],
+        )
+        train(recipe)
+        lines = (tmp_path / precision / "metrics.jsonl").read_text().splitlines()
+        losses = [json.loads(line)["loss"] for line in lines if '"grasp"' in line]
+        return float(np.mean(losses[-3:]))  # the last 60 steps
+
+    fp32, bf16 = final_loss("fp32"), final_loss("bf16")
+    assert abs(bf16 - fp32) <= 0.02 * fp32, (fp32, bf16)

@@ -59,11 +59,14 @@ def session(path: Path) -> ort.InferenceSession:
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 
-@pytest.mark.parametrize("proposal_version", [1, 2])
-def test_encode_image_and_decode_match_onnxruntime(tmp_path: Path, proposal_version: int) -> None:
+@pytest.mark.parametrize(("proposal_version", "stride4_channels"), [(1, None), (2, None), (2, 8)])
+def test_encode_image_and_decode_match_onnxruntime(
+    tmp_path: Path, proposal_version: int, stride4_channels: int | None
+) -> None:
     torch.manual_seed(0)
     config = MaskGraspConfig(
         proposal_version=proposal_version,
+        stride4_channels=stride4_channels,
         input_size=96,
         num_proposals=24,
         proposal_channels=16,

@@ -75,9 +75,12 @@ def test_forward_shapes_and_finite(batch: dict) -> None:
     assert (rects[..., 4].abs() <= math.pi / 2 + 1e-6).all()
 
 
-def test_every_trainable_parameter_gets_a_gradient(batch: dict) -> None:
+@pytest.mark.parametrize("stride4_channels", [None, 8])
+def test_every_trainable_parameter_gets_a_gradient(
+    batch: dict, stride4_channels: int | None
+) -> None:
     torch.manual_seed(0)
-    model = MaskGrasp(small_config()).train()
+    model = MaskGrasp(small_config(stride4_channels=stride4_channels)).train()
     tokens, mask = text_inputs(4)
     outputs = model(batch["image"], tokens, mask)
     losses = maskgrasp_losses(outputs, batch, stride=4, size_reference=16.0)
@@ -92,6 +95,39 @@ def test_every_trainable_parameter_gets_a_gradient(batch: dict) -> None:
         name for name, p in model.named_parameters() if not p.requires_grad and p.grad is not None
     ]
     assert not frozen_with_grad
+
+
+def test_a_narrower_stride_4_map_feeds_the_dense_predictions_and_the_regions(
+    batch: dict,
+) -> None:
+    model = MaskGrasp(small_config(stride4_channels=8)).eval()
+    taps = model.backbone(batch["image"])
+    with torch.no_grad():
+        features, dense = model.proposal_head(taps)
+    assert features.shape == (4, 8, 16, 16) and dense.shape == (4, 7, 16, 16)
+    assert model.roi_projection.in_features == 8 * 4 * 4  # channels x the 4 x 4 RoI grid
+    assert model.proposal_head.stride_4 is not None and "reduce" in model.proposal_head.stride_4
+
+
+def test_a_bf16_trunk_leaves_the_predictions_in_fp32(batch: dict) -> None:
+    """ProposalHead.trunk_dtype (training's train.precision = "bf16") narrows the convolutions
+    of the neck and stride-4 block only: what they feed is fp32 and within bf16's rounding."""
+    torch.manual_seed(0)
+    model = MaskGrasp(small_config()).eval()
+    head = model.proposal_head
+    taps = model.backbone(batch["image"])
+    with torch.no_grad():
+        reference = head(taps)
+        head.trunk_dtype = torch.bfloat16
+        try:
+            narrowed = head(taps)
+        finally:
+            head.trunk_dtype = None
+    for exact, approximate in zip(reference, narrowed, strict=True):
+        assert approximate.dtype == torch.float32
+        scale = exact.abs().max()
+        assert (approximate - exact).abs().max() <= 0.05 * scale
+        assert not torch.equal(approximate, exact)  # the trunk did run in bf16
 
 
 def test_frozen_parts_do_not_change_after_an_optimiser_step(batch: dict) -> None:

@@ -92,3 +92,31 @@ def test_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> None:
         if json.loads(line)["stage"] == "grasp"
     ]
     assert steps == [1, 2, 3, 4]  # no grasp step was run twice
+
+
+def test_a_run_starts_its_grasp_stage_from_another_runs_extractor(tmp_path: Path) -> None:
+    small = [
+        "segmentation.steps=2",
+        "train.steps=1",
+        "data.num_scenes=4",
+        "data.pool_scenes=4",
+        f"data.pool_dir={tmp_path / 'pools'}",
+        "train.batch_size=2",
+        "segmentation.batch_size=2",
+    ]
+    train(load_recipe(SMOKE, [*small, f"run.out_dir={tmp_path / 'source'}"]))
+    source = tmp_path / "source" / "segmentation_last.pt"
+    extractor = torch.load(source, map_location="cpu", weights_only=False)["state_dict"]
+    narrower = [
+        *small,
+        f"run.out_dir={tmp_path / 'narrow'}",
+        f"train.extractor_from={source}",
+        "model.config.stride4_channels=16",  # other grasp-stage parts than the source's
+    ]
+    final = torch.load(train(load_recipe(SMOKE, narrower)), map_location="cpu", weights_only=False)
+    copied = [k for k in final["state_dict"] if k.startswith(("backbone.", "segmentation_head."))]
+    assert copied
+    for key in copied:  # frozen in the grasp stage, so still the source's
+        torch.testing.assert_close(final["state_dict"][key], extractor[key], rtol=0, atol=0)
+    records = (tmp_path / "narrow" / "metrics.jsonl").read_text().splitlines()
+    assert all(json.loads(line)["stage"] != "segmentation" for line in records)

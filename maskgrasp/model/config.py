@@ -29,6 +29,11 @@ class MaskGraspConfig:
     feature_stride: int = 4
     # Channels of the proposal head's neck (the map the grasp-region features are sampled from).
     proposal_channels: int = 96
+    # Channels of the stride-4 refinement (the map the dense predictions and the grasp-region
+    # features come from at stride 4); None = proposal_channels. Fewer channels make the
+    # grasp stage's step cheaper: the stride-4 maps are 4x the stride-8 cells, and their
+    # convolutions, BatchNorm and ReLU are memory-bound on CPU (docs/training.md).
+    stride4_channels: int | None = None
     # Channels of the segmentation features F^seg and size of the instance embedding.
     segmentation_channels: int = 64
     instance_embedding_dim: int = 8

@@ -53,7 +53,7 @@ class MaskGrasp(nn.Module):
             SegmentationHead(config, TAP_CHANNELS) if config.use_segmentation else None
         )
         self.proposal_head = ProposalHead(config, TAP_CHANNELS)
-        self.roi_projection = nn.Linear(config.proposal_channels * roi_points, d)
+        self.roi_projection = nn.Linear(self.proposal_head.feature_channels * roi_points, d)
         self.geometry_projection = nn.Linear(GEOMETRY_FEATURES, d)
         self.vision_norm = nn.LayerNorm(d)
         self.segmentation_projection = (
@@ -256,13 +256,7 @@ class MaskGrasp(nn.Module):
     ) -> dict[str, torch.Tensor]:
         """forward() from precomputed frozen features (the training fast path)."""
         image_features = self.encode_frozen_features(frozen)
-        # Under bf16 autocast (training's fast path) the language-conditioned scoring still runs
-        # in fp32: it ranks 64 near-tied proposals, finer than bf16's 8 bits resolve.
-        with torch.autocast(text_tokens.device.type, enabled=False):
-            decoded_inputs = {
-                k: v.float() if v.is_floating_point() else v for k, v in image_features.items()
-            }
-            outputs = self.decode_with_extras(decoded_inputs, text_tokens.float(), text_mask)
+        outputs = self.decode_with_extras(image_features, text_tokens, text_mask)
         for key in ("pred_dense", "proposal_logits", "proposal_cells"):
             outputs[key] = image_features[key]
         for key in ("pred_foreground", "pred_instance_embedding"):

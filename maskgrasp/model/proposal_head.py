@@ -65,23 +65,31 @@ class FeaturePyramidNeck(nn.Module):
 
 
 class ProposalHead(nn.Module):
+    # Training's fast path may run the convolutional trunk (neck and stride-4 block) in bf16
+    # (`train.precision`): AMX makes those convolutions ~2x faster on this CPU. The dense
+    # predictions and everything after them stay fp32. None (inference, export) = plain fp32.
+    trunk_dtype: torch.dtype | None = None
+
     def __init__(self, config: MaskGraspConfig, tap_channels: tuple[int, int, int, int]):
         super().__init__()
         assert config.feature_stride in (4, 8), "the proposal head works at stride 4 or 8"
         self.config = config
         channels = config.proposal_channels
         self.neck = FeaturePyramidNeck(tap_channels[1:], channels)  # type: ignore[arg-type]
-        self.stride_4 = (
-            nn.ModuleDict(
-                {
-                    "lateral": nn.Conv2d(tap_channels[0], channels, 1),
-                    "refine": SeparableBlock(channels),
-                }
-            )
-            if config.feature_stride == 4
-            else None
-        )
-        self.predict = nn.Conv2d(channels, DENSE_CHANNELS, 1)
+        self.feature_channels = channels
+        self.stride_4: nn.ModuleDict | None = None
+        if config.feature_stride == 4:
+            fine = config.stride4_channels or channels
+            parts: dict[str, nn.Module] = {
+                "lateral": nn.Conv2d(tap_channels[0], fine, 1),
+                "refine": SeparableBlock(fine),
+            }
+            if fine != channels:
+                # Narrowed at stride 8, before upsampling: a quarter of the cells to project.
+                parts["reduce"] = nn.Conv2d(channels, fine, 1)
+            self.stride_4 = nn.ModuleDict(parts)
+            self.feature_channels = fine
+        self.predict = nn.Conv2d(self.feature_channels, DENSE_CHANNELS, 1)
         # Start with a low graspability prior (focal-loss practice) and unit-size rectangles.
         nn.init.normal_(self.predict.weight, std=0.01)
         bias = self.predict.bias
@@ -91,13 +99,23 @@ class ProposalHead(nn.Module):
             bias[GRASPABILITY] = -4.0
 
     def forward(self, taps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Taps -> (features [B,Cf,Hf,Wf] the grasp regions are sampled from, dense [B,7,Hf,Wf])."""
+        if self.trunk_dtype is None:
+            features = self.trunk(taps)
+        else:
+            with torch.autocast(taps[0].device.type, dtype=self.trunk_dtype):
+                features = self.trunk(taps).float()
+        return features, self.predict(features)
+
+    def trunk(self, taps: list[torch.Tensor]) -> torch.Tensor:
         c4, c8, c16, c32 = taps
         features = self.neck(c8, c16, c32)  # [B,Cp,S/8,S/8]
-        if self.stride_4 is not None:
-            upsampled = F.interpolate(features, size=c4.shape[-2:], mode="nearest")
-            features = self.stride_4["refine"](self.stride_4["lateral"](c4) + upsampled)
-        dense = self.predict(features)  # [B,7,Hf,Wf]
-        return features, dense
+        if self.stride_4 is None:
+            return features
+        if "reduce" in self.stride_4:
+            features = self.stride_4["reduce"](features)  # [B,Cf,S/8,S/8]
+        upsampled = F.interpolate(features, size=c4.shape[-2:], mode="nearest")
+        return self.stride_4["refine"](self.stride_4["lateral"](c4) + upsampled)  # [B,Cf,S/4,S/4]
 
     def propose(
         self, dense: torch.Tensor, num_proposals: int
