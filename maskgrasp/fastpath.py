@@ -107,7 +107,10 @@ def prepare_pool(
         core.eval()
         built = pool.build(core, int(data["pool_workers"]), dtype, precision=precision)
         core.train(was_training)
-    cache = pool.dir / f"text_{text.name}_{text.max_tokens}.pt"
+    text_precision = str(data["text_precision"])
+    if text_precision not in ("fp32", "bf16"):
+        raise ValueError(f"data.text_precision must be fp32 or bf16, got {text_precision!r}")
+    cache = pool.dir / f"text_{text.name}_{text.max_tokens}_{text_precision}.pt"
     missing: list[str] = []
     if rank == 0:
         if cache.is_file():
@@ -115,8 +118,10 @@ def prepare_pool(
         texts = pool.texts()
         # By length, so each batch of 256 pads to about its own prompts' length.
         missing = sorted((t for t in texts if not text.has(t)), key=len)
-        for start in range(0, len(missing), 256):
-            text.embed_prompts(missing[start : start + 256])
+        bf16 = text_precision == "bf16"
+        with torch.autocast(text.device.type, torch.bfloat16, enabled=bf16):
+            for start in range(0, len(missing), 256):
+                text.embed_prompts(missing[start : start + 256])
         if missing:
             temporary = cache.with_suffix(".tmp")
             text.save_cache(temporary, only=texts)

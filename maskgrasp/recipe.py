@@ -43,6 +43,10 @@ DEFAULT_RECIPE: dict[str, Any] = {
         "feature_dtype": "float16",
         # What the frozen backbone and segmentation head compute in while the cache fills.
         "feature_precision": "fp32",
+        # What the text encoder computes the pool's prompt embeddings in (once per pool). bf16
+        # (AMX) is ~3x faster here and within 0.02 of fp32 (cosine >= 0.9999), closer than the
+        # service's int8 text encoder (0.05, 0.9995: models/default/card.json).
+        "text_precision": "fp32",
         "camera": True,
     },
     "model": {"name": "maskgrasp", "config": {}},
