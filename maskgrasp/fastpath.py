@@ -8,6 +8,8 @@ backbone is frozen, on CPU: the pool of pre-rendered views and their cached froz
 for imported folders (`data.path`), for the segmentation stage (its head learns) and, under
 "auto", on CUDA, where the backbone costs little and the view pool's disk traffic would be the
 bottleneck; `data.fast_path = true` forces it on there. docs/training.md has the figures.
+Where it is off, `data.views = "pool"` still trains on the pool's views and prompts, rendered on
+the fly (`rendered_views`, maskgrasp.data.pool_images): the comparison's "same data".
 
     python -m bench.train_speed --steps 20 --json results/train_speed.json
 """
@@ -33,6 +35,7 @@ from maskgrasp.data.pool import (
     feature_key,
     split_frozen,
 )
+from maskgrasp.data.pool_images import RenderedViews, collate_pool_images
 from maskgrasp.data.scene import generator_version
 from maskgrasp.data.stream import StepSampler, epoch_order, step_loader
 from maskgrasp.data.views import ViewRecipe
@@ -138,14 +141,28 @@ def prepare_pool(
     return pool
 
 
+def rendered_views(recipe: dict[str, Any], input_size: int) -> RenderedViews | None:
+    """`data.views = "pool"` off the fast path: the pool's views, rendered on the fly by the
+    loader's workers (maskgrasp.data.pool_images), for models that cannot read cached features;
+    None (the default "") keeps the on-the-fly stream of `data.num_scenes` scenes."""
+    setting = str(recipe["data"]["views"])
+    if setting not in ("", "pool"):
+        raise ValueError(f'data.views must be "" or "pool", got {setting!r}')
+    if setting and recipe["data"].get("path"):
+        raise ValueError('data.views = "pool" renders generated scenes; data.path is a folder')
+    return RenderedViews(view_recipe(recipe, input_size)) if setting else None
+
+
 def make_pool_loader(
     pool: ViewPool, recipe: dict[str, Any], batch_size: int, step: int, rank: int, world: int
 ) -> Iterator[dict[str, Any]]:
+    """The pool's samples in StepSampler order; from RenderedViews the same ones, as images."""
     dataset = PoolDataset(pool, int(recipe["data"]["seed"]))
     sampler = StepSampler(
         len(dataset), batch_size, int(recipe["data"]["seed"]), rank, world, step, encode_epoch=True
     )
-    return step_loader(dataset, sampler, batch_size, int(recipe["data"]["workers"]), collate_pool)
+    collate = collate_pool_images if isinstance(pool, RenderedViews) else collate_pool
+    return step_loader(dataset, sampler, batch_size, int(recipe["data"]["workers"]), collate)
 
 
 def coverage(pool: ViewPool, seed: int, samples: int) -> dict[str, int]:

@@ -2,7 +2,8 @@
 
 The segmentation stage renders scenes on the fly; the grasp stage of frozen-backbone MaskGrasp
 recipes takes the fast path (maskgrasp/fastpath.py: pre-rendered views with cached frozen
-features), other models render on the fly too. Recipes: maskgrasp/recipe.py, configs/*.toml.
+features), other models render on the fly too: the pool's views (`data.views = "pool"`, the
+comparison's same data) or the stream. Recipes: maskgrasp/recipe.py, configs/*.toml.
 
     python -m maskgrasp.train --config configs/maskgrasp.toml [section.key=value ...]
     torchrun --nproc-per-node 4 -m maskgrasp.train --config configs/maskgrasp.toml
@@ -43,6 +44,7 @@ from maskgrasp.fastpath import (
     make_pool_loader,
     numerics,
     prepare_pool,
+    rendered_views,
     uses_fast_path,
 )
 from maskgrasp.losses import maskgrasp_losses, segmentation_loss
@@ -178,9 +180,11 @@ def run_stage(
                 module.eval()
     input_size = int(core.config.input_size)
     batch_size = int(settings["batch_size"])
+    # The pool's samples: cached features (fast path), else images rendered (data.views="pool").
+    views = rendered_views(recipe, input_size) if stage == "grasp" and pool is None else pool
     loader = (
-        make_pool_loader(pool, recipe, batch_size, step, rank, world)
-        if pool is not None
+        make_pool_loader(views, recipe, batch_size, step, rank, world)
+        if views is not None
         else make_loader(
             recipe,
             input_size,
@@ -253,9 +257,9 @@ def run_stage(
                     **means,
                     "time": time.time(),
                 }
-                if pool is not None:
+                if views is not None:
                     samples = step * batch_size * world
-                    record.update(coverage(pool, int(recipe["data"]["seed"]), samples))
+                    record.update(coverage(views, int(recipe["data"]["seed"]), samples))
                 with log_path.open("a") as handle:
                     handle.write(json.dumps(record) + "\n")
         if rank == 0 and (step % int(train["checkpoint_every"]) == 0 or step == total):
