@@ -96,20 +96,18 @@ def corners(grasps: ArrayLike) -> FloatArray:
     """
     array = as_grasps(grasps)
     x, y, w, h, angle = array.T
-    closing = np.stack([np.cos(angle), -np.sin(angle)], axis=1)  # (N, 2)
-    jaw = np.stack([np.sin(angle), np.cos(angle)], axis=1)  # (N, 2)
-    centre = np.stack([x, y], axis=1)
-    half_w = (w / 2)[:, None] * closing
-    half_h = (h / 2)[:, None] * jaw
-    return np.stack(
-        [
-            centre - half_w - half_h,
-            centre + half_w - half_h,
-            centre + half_w + half_h,
-            centre - half_w + half_h,
-        ],
-        axis=1,
-    )
+    cos, sin = np.cos(angle), np.sin(angle)
+    # Half the closing axis (w/2)·(cos, -sin) and half the jaw axis (h/2)·(sin, cos), each
+    # coordinate written into one array: the service's NMS calls this per request, and seven
+    # np.stack calls cost more than the arithmetic (same float operations, same values).
+    half_w_x, half_w_y = (w / 2) * cos, (w / 2) * -sin
+    half_h_x, half_h_y = (h / 2) * sin, (h / 2) * cos
+    points = np.empty((len(array), 4, 2), dtype=np.float64)
+    points[:, 0, 0], points[:, 0, 1] = x - half_w_x - half_h_x, y - half_w_y - half_h_y
+    points[:, 1, 0], points[:, 1, 1] = x + half_w_x - half_h_x, y + half_w_y - half_h_y
+    points[:, 2, 0], points[:, 2, 1] = x + half_w_x + half_h_x, y + half_w_y + half_h_y
+    points[:, 3, 0], points[:, 3, 1] = x - half_w_x + half_h_x, y - half_w_y + half_h_y
+    return points
 
 
 def from_corners(points: ArrayLike) -> FloatArray:
@@ -196,25 +194,40 @@ def rotated_iou(grasp: ArrayLike, others: ArrayLike) -> FloatArray:
     """
     reference = as_grasps(grasp)[0]
     candidates = as_grasps(others)
-    result = np.zeros(len(candidates), dtype=np.float64)
     if len(candidates) == 0:
-        return result
-    reference_radius = math.hypot(reference[2], reference[3]) / 2
+        return np.zeros(0, dtype=np.float64)
     radii = np.hypot(candidates[:, 2], candidates[:, 3]) / 2
+    return _iou_against(reference, corners(reference)[0], candidates, radii, None)
+
+
+def _iou_against(
+    reference: FloatArray,
+    reference_corners: FloatArray,
+    candidates: FloatArray,
+    radii: FloatArray,
+    candidate_corners: FloatArray | None,
+) -> FloatArray:
+    """`rotated_iou` given the reference's corners, the candidates' bounding radii and their
+    corners (None: computed here for the candidates that touch the reference)."""
+    result = np.zeros(len(candidates), dtype=np.float64)
+    reference_radius = math.hypot(reference[2], reference[3]) / 2
     distances = np.hypot(candidates[:, 0] - reference[0], candidates[:, 1] - reference[1])
     touching = np.nonzero(distances < reference_radius + radii)[0]
     if len(touching) == 0:
         return result
-    reference_polygon = [(float(px), float(py)) for px, py in corners(reference)[0]]
+    reference_polygon = [(px, py) for px, py in reference_corners.tolist()]
     reference_area = float(reference[2] * reference[3])
-    candidate_corners = corners(candidates[touching])
-    for slot, index in enumerate(touching):
-        polygon = [(float(px), float(py)) for px, py in candidate_corners[slot]]
-        clipped = _clip_convex(polygon, reference_polygon)
+    touching_corners = (
+        corners(candidates[touching]) if candidate_corners is None else candidate_corners[touching]
+    )
+    polygons = touching_corners.tolist()
+    areas = (candidates[touching, 2] * candidates[touching, 3]).tolist()
+    for index, polygon, area in zip(touching.tolist(), polygons, areas, strict=True):
+        clipped = _clip_convex([(px, py) for px, py in polygon], reference_polygon)
         if len(clipped) < 3:
             continue
         intersection = _polygon_area(clipped)
-        union = reference_area + float(candidates[index, 2] * candidates[index, 3]) - intersection
+        union = reference_area + area - intersection
         result[index] = intersection / union if union > 0 else 0.0
     return result
 
@@ -246,14 +259,24 @@ def rotated_nms(
     order = np.argsort(-score_array, kind="stable")
     suppressed = np.zeros(len(array), dtype=bool)
     kept: list[int] = []
-    for index in order:
+    # Every grasp's corners and bounding radius once, not once per kept grasp (rotated_iou
+    # would recompute them): the same values, so the same IoUs (elementwise numpy).
+    all_corners = corners(array)
+    radii = np.hypot(array[:, 2], array[:, 3]) / 2
+    for index in order.tolist():
         if suppressed[index]:
             continue
-        kept.append(int(index))
+        kept.append(index)
         if max_keep is not None and len(kept) >= max_keep:
             break
         rest = np.nonzero(~suppressed)[0]
-        overlaps = rotated_iou(array[index], array[rest])
+        overlaps = _iou_against(
+            array[index],
+            all_corners[index],
+            array[rest],
+            radii[rest],
+            all_corners[rest],
+        )
         close = overlaps > iou_threshold
         if angle_threshold_deg is not None:
             close &= (

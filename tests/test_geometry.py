@@ -85,6 +85,36 @@ def test_rotated_nms_keeps_distinct_grasps() -> None:
     assert geometry.rotated_nms(grasps, [0.9, 0.95, 0.5, 0.4], max_keep=1).tolist() == [1]
 
 
+def test_rotated_nms_equals_greedy_rotated_iou() -> None:
+    """NMS reuses every grasp's corners and radius; it must keep exactly what a greedy loop
+    over rotated_iou keeps (the service's answers may not change with the speed-up)."""
+    rng = np.random.default_rng(3)
+    for trial in range(200):
+        count = int(rng.integers(1, 70))
+        grasps = np.stack(
+            [
+                rng.uniform(0, 80, count),
+                rng.uniform(0, 80, count),
+                rng.uniform(1, 50, count),
+                rng.uniform(1, 25, count),
+                rng.uniform(-2, 2, count),
+            ],
+            axis=1,
+        )
+        scores = rng.random(count).round(1)  # ties, broken by index
+        threshold = (0.1, 0.3, 0.5)[trial % 3]
+        expected: list[int] = []
+        for index in np.argsort(-scores, kind="stable").tolist():
+            if all(
+                geometry.rotated_iou(grasps[kept], grasps[index][None])[0] <= threshold
+                for kept in expected
+            ):
+                expected.append(index)
+        kept = geometry.rotated_nms(grasps, scores, iou_threshold=threshold)
+        assert kept.tolist() == expected
+        np.testing.assert_array_equal(geometry.corners(grasps)[:1], geometry.corners(grasps[:1]))
+
+
 def test_letterbox_round_trip_keeps_angles() -> None:
     box = geometry.Letterbox.fit(640, 480, 224)
     assert box.scale == pytest.approx(0.35)
