@@ -35,7 +35,10 @@ RGBImage = NDArray[np.uint8]  # [H,W,3]
 EXIF_ORIENTATION = 0x0112
 # EXIF orientations 5..8 turn the picture by a quarter: its displayed width is the stored height.
 QUARTER_TURN_ORIENTATIONS = {5, 6, 7, 8}
-_CV2_FLAGS = cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION
+# Decoded straight to RGB (the codec's own output order): the same pixels as a BGR decode +
+# cvtColor, bit for bit (checked on baseline, progressive, 4:4:4 and CMYK JPEGs, grey, palette,
+# RGBA and 16-bit PNGs, WebP, BMP), without a second full-size copy per picture.
+_CV2_FLAGS = cv2.IMREAD_COLOR_RGB | cv2.IMREAD_IGNORE_ORIENTATION
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 cv2.utils.logging.setLogLevel(
@@ -92,16 +95,15 @@ def inspect(data: bytes) -> ImageHeader:
 def decode(data: bytes, header: ImageHeader | None = None) -> RGBImage:
     """Encoded bytes → upright RGB uint8 [H,W,3]; raises ImageDecodeError."""
     header = header or inspect(data)
-    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), _CV2_FLAGS)
-    if bgr is None or bgr.ndim != 3:
+    rgb = cv2.imdecode(np.frombuffer(data, np.uint8), _CV2_FLAGS)
+    if rgb is None or rgb.ndim != 3:
         raise ImageDecodeError("the image cannot be decoded (truncated or corrupt)")
-    if bgr.shape[:2] != (header.stored_height, header.stored_width):
+    if rgb.shape[:2] != (header.stored_height, header.stored_width):
         raise ImageDecodeError(
-            f"the image decodes to {bgr.shape[1]}x{bgr.shape[0]}, its header says "
+            f"the image decodes to {rgb.shape[1]}x{rgb.shape[0]}, its header says "
             f"{header.stored_width}x{header.stored_height}"
         )
-    rgb = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
-    return np.ascontiguousarray(orient(rgb, header.orientation))
+    return np.ascontiguousarray(orient(np.asarray(rgb, dtype=np.uint8), header.orientation))
 
 
 def read_image(path: str | Path) -> RGBImage:

@@ -90,7 +90,11 @@ def normalise_uint8(pixels: NDArray[np.uint8], mean: NDArray[Any], std: NDArray[
         tuple(np.asarray(mean, np.float32).tolist()), tuple(np.asarray(std, np.float32).tolist())
     )
     planes = cv2.split(np.ascontiguousarray(pixels))
-    return np.stack([cv2.LUT(plane, table[channel]) for channel, plane in enumerate(planes)])
+    # Each plane looked up straight into its channel of the output (no np.stack copy).
+    output = np.empty((3, *pixels.shape[:2]), dtype=np.float32)
+    for channel, plane in enumerate(planes):
+        cv2.LUT(plane, table[channel], dst=output[channel])
+    return output
 
 
 def model_input(

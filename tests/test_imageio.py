@@ -76,3 +76,30 @@ def test_broken_bytes_raise_image_decode_error(data: bytes) -> None:
 def test_missing_file_raises_image_decode_error(tmp_path) -> None:
     with pytest.raises(imageio.ImageDecodeError, match="missing.jpg"):
         imageio.read_image(tmp_path / "missing.jpg")
+
+
+@pytest.mark.parametrize(
+    ("mode", "image_format", "options"),
+    [
+        ("RGB", "JPEG", {"quality": 90}),
+        ("RGB", "JPEG", {"quality": 80, "subsampling": 0, "progressive": True}),
+        ("CMYK", "JPEG", {}),
+        ("L", "JPEG", {}),
+        ("P", "PNG", {}),
+        ("LA", "PNG", {}),
+        ("RGBA", "PNG", {}),
+        ("RGB", "WEBP", {"quality": 80}),
+        ("RGB", "BMP", {}),
+    ],
+)
+def test_decode_equals_bgr_decode_then_swap(
+    mode: str, image_format: str, options: dict[str, object]
+) -> None:
+    """decode asks OpenCV for RGB directly; training's pixels were a BGR decode + cvtColor,
+    so the two must agree bit for bit on every format."""
+    import cv2
+
+    data = encoded(PICTURE.convert(mode), image_format, **options)
+    flags = cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+    np.testing.assert_array_equal(imageio.decode(data), cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
