@@ -96,7 +96,11 @@ def main(argv: list[str] | None = None) -> int:
         provenance = {
             "checkpoint": args.checkpoint.name,
             "step": checkpoint.get("step"),
-            **{key: checkpoint[key] for key in ("recipe", "data", "seed") if key in checkpoint},
+            **{
+                key: checkpoint[key]
+                for key in ("recipe", "data", "seed", "world_size")
+                if key in checkpoint
+            },
         }
         weights = weights_checkpoint(model, checkpoint)
     else:

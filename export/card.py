@@ -42,6 +42,28 @@ def training_data_note(provenance: dict[str, Any]) -> str:
     return f"{origin} on the imported folder {folder} (docs/own-data.md)."
 
 
+def samples_seen(provenance: dict[str, Any]) -> dict[str, int]:
+    """Training samples (prompt × view draws) of each stage, from the checkpoint's recipe: steps
+    × batch × processes. The segmentation stage counts 0 when it ran in another run
+    (train.extractor_from) or the model has none."""
+    recipe = provenance.get("recipe") or {}
+    if not recipe:
+        return {}
+    world = int(provenance.get("world_size") or 1)
+    train, segmentation = recipe["train"], recipe.get("segmentation") or {}
+    config = (recipe.get("model") or {}).get("config") or {}
+    pretrained_here = config.get("use_segmentation", True) and not train.get("extractor_from")
+    has_stage = recipe["model"]["name"] == "maskgrasp" and pretrained_here
+    return {
+        "grasp": int(train["steps"]) * int(train["batch_size"]) * world,
+        "segmentation": (
+            int(segmentation.get("steps", 0)) * int(segmentation.get("batch_size", 0)) * world
+            if has_stage
+            else 0
+        ),
+    }
+
+
 def _count(parameters: list[nn.Parameter]) -> dict[str, int]:
     trainable = sum(p.numel() for p in parameters if p.requires_grad)
     total = sum(p.numel() for p in parameters)
@@ -166,7 +188,11 @@ def build_card(
             "onnxruntime": onnxruntime.__version__,
             "python": platform.python_version(),
         },
-        "training": {**options.provenance, "data": training_data_note(options.provenance)},
+        "training": {
+            **options.provenance,
+            "samples_seen": samples_seen(options.provenance),
+            "data": training_data_note(options.provenance),
+        },
         "files": file_table(folder),
     }
     ModelCard.from_dict(card)  # the reader's validation: never write a card it would refuse

@@ -362,6 +362,7 @@ def train(recipe: dict[str, Any]) -> Path:
             "segmentation_steps": int(recipe["segmentation"]["steps"])
             if "segmentation" in stages
             else 0,
+            "world_size": world,
         }
         torch.save(
             model_checkpoint(

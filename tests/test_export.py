@@ -237,3 +237,18 @@ def test_command_line_exports_every_registered_model(
         assert card["calibration"]["score_temperature"] == 2.0
         assert card["training"]["step"] == 7 and card["interim"] is True
         assert max(card["parity"]["grasp_network"]["max_abs_diff"].values()) <= 1e-4
+
+
+def test_the_card_counts_the_samples_each_stage_saw() -> None:
+    from export.card import samples_seen
+    from maskgrasp.recipe import load_recipe
+
+    repo = Path(__file__).resolve().parents[1]
+    long = load_recipe(repo / "configs" / "maskgrasp_long.toml")
+    assert samples_seen({"recipe": long}) == {"grasp": 384_000, "segmentation": 2_400}
+    assert samples_seen({"recipe": long, "world_size": 2})["grasp"] == 768_000
+    ablation = load_recipe(repo / "configs" / "maskgrasp_no_cor.toml")  # extractor_from
+    assert samples_seen({"recipe": ablation})["segmentation"] == 0
+    baseline = load_recipe(repo / "configs" / "baseline_ggcnn_text.toml")
+    assert samples_seen({"recipe": baseline}) == {"grasp": 1_200 * 16, "segmentation": 0}
+    assert samples_seen({"step": 0}) == {}  # a random initialisation has no recipe
