@@ -172,7 +172,7 @@ def test_a_fast_path_run_resumes_and_logs_its_coverage(tmp_path: Path) -> None:
 def test_a_bf16_trunk_ends_a_short_run_within_two_percent_of_fp32(tmp_path: Path) -> None:
     """The shipped long recipe's model, train.precision = "bf16" against fp32, each view seen
     about as often as in the long recipe (~2 times). Many passes over a few views (64 scenes,
-    25 epochs) are another regime: there bf16 ends 2-5% above fp32 (docs/training.md)."""
+    25 epochs) are another regime: there bf16 ended 4.5-7% above fp32 (docs/training.md)."""
 
     def final_loss(precision: str) -> float:
         recipe = load_recipe(
