@@ -84,7 +84,7 @@ class CachedForward(nn.Module):
     def forward(
         self, frozen: torch.Tensor, text_tokens: torch.Tensor, text_mask: torch.Tensor
     ) -> dict[str, torch.Tensor]:
-        features = split_frozen(frozen, self.shapes, self.channels_last, torch.float32)
+        features = split_frozen(frozen, self.shapes, self.channels_last)
         result: dict[str, torch.Tensor] = self.model.forward_frozen(
             features, text_tokens, text_mask
         )

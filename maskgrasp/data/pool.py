@@ -212,7 +212,6 @@ class ViewPool:
         workers: int = 2,
         dtype: str = "float16",
         log: Any = print,
-        chunks: list[int] | None = None,
         precision: str = "fp32",
     ) -> dict[str, float]:
         """Render every missing chunk (and fill its features when `model` is given); resumable.
@@ -234,8 +233,7 @@ class ViewPool:
                 meta_path.write_text(json.dumps(meta))
         (self.dir / "recipe.json").parent.mkdir(parents=True, exist_ok=True)
         (self.dir / "recipe.json").write_text(json.dumps(self.recipe.to_dict(), indent=1))
-        todo = list(self.chunks()) if chunks is None else chunks
-        for chunk in todo:
+        for chunk in self.chunks():
             need_labels = not self._done(self.dir, chunk).is_file()
             need_features = model is not None and not self._done(self.feature_dir, chunk).is_file()
             if need_labels or need_features:
@@ -338,21 +336,17 @@ class PoolDataset(Dataset):
 
 
 def split_frozen(
-    frozen: torch.Tensor,
-    shapes: list[tuple[int, ...]],
-    channels_last: bool = False,
-    dtype: torch.dtype = torch.float32,
+    frozen: torch.Tensor, shapes: list[tuple[int, ...]], channels_last: bool = False
 ) -> FrozenFeatures:
-    """Flat cached rows [B,F] (each tensor stored channels-last) -> FrozenFeatures.
+    """Flat cached rows [B,F] (each tensor stored channels-last) -> float32 FrozenFeatures.
 
-    One copy per tensor, straight into `dtype` (bf16 when the forward runs under bf16 autocast,
-    whose first convolutions would cast to it anyway) and the model's memory format.
+    One copy per tensor, straight into float32 and the model's memory format.
     """
     tensors, offset = [], 0
     for channels, height, width in shapes:
         size = channels * height * width
         stored = frozen[:, offset : offset + size].reshape(-1, height, width, channels)  # [B,H,W,C]
-        tensor = stored.permute(0, 3, 1, 2).to(dtype)  # [B,C,H,W], channels-last strides
+        tensor = stored.permute(0, 3, 1, 2).float()  # [B,C,H,W], channels-last strides
         tensors.append(tensor if channels_last else tensor.contiguous())
         offset += size
     return FrozenFeatures(tensors[:4], tensors[4] if len(tensors) > 4 else None)
