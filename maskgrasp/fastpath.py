@@ -31,6 +31,7 @@ from maskgrasp.data.dataset import Augmentation
 from maskgrasp.data.pool import (
     PoolDataset,
     ViewPool,
+    ViewSource,
     collate_pool,
     feature_key,
     split_frozen,
@@ -154,7 +155,7 @@ def rendered_views(recipe: dict[str, Any], input_size: int) -> RenderedViews | N
 
 
 def make_pool_loader(
-    pool: ViewPool, recipe: dict[str, Any], batch_size: int, step: int, rank: int, world: int
+    pool: ViewSource, recipe: dict[str, Any], batch_size: int, step: int, rank: int, world: int
 ) -> Iterator[dict[str, Any]]:
     """The pool's samples in StepSampler order; from RenderedViews the same ones, as images."""
     dataset = PoolDataset(pool, int(recipe["data"]["seed"]))
@@ -165,7 +166,7 @@ def make_pool_loader(
     return step_loader(dataset, sampler, batch_size, int(recipe["data"]["workers"]), collate)
 
 
-def coverage(pool: ViewPool, seed: int, samples: int) -> dict[str, int]:
+def coverage(pool: ViewSource, seed: int, samples: int) -> dict[str, int]:
     """Distinct views and scenes that `samples` draws of make_pool_loader have shown so far."""
     views = pool.recipe.num_views
     if samples >= views:

@@ -27,7 +27,7 @@ import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 import torch
@@ -126,6 +126,25 @@ class _SceneRenderer(IterableDataset):
             yield index, views, prompts, rows
 
 
+class ViewRead(NamedTuple):
+    """What PoolDataset reads of one view."""
+
+    instance_ids: np.ndarray  # [S,S] uint8
+    grasps: np.ndarray  # [G,7] tagged grasps
+    flipped: bool
+    features: np.ndarray  # [F] cached frozen features, or RenderedViews' image [3,S,S]
+
+
+class ViewSource(Protocol):
+    """Where PoolDataset's samples come from: a built ViewPool, or RenderedViews (rendered)."""
+
+    recipe: ViewRecipe
+
+    def feature_meta(self) -> dict[str, Any]: ...
+    def scene_prompts(self, scene: int) -> list[ScenePrompt]: ...
+    def read_view(self, view: int, meta: dict[str, Any]) -> ViewRead: ...
+
+
 class ViewPool:
     """One pool folder: labels of every view, and the frozen features of one model."""
 
@@ -193,6 +212,20 @@ class ViewPool:
                 scenes += [[ScenePrompt(**p) for p in scene] for scene in stored]
             self._prompts = scenes
         return self._prompts
+
+    def scene_prompts(self, scene: int) -> list[ScenePrompt]:
+        """One scene's prompts (PoolDataset's reader; RenderedViews renders them instead)."""
+        return self.prompts()[scene]
+
+    def read_view(self, view: int, meta: dict[str, Any]) -> ViewRead:
+        """One view's labels and row of cached features (PoolDataset's reader)."""
+        labels = self.labels()
+        return ViewRead(
+            instance_ids=np.array(labels["ids"][view]),
+            grasps=np.asarray(labels["grasps"][view, : int(labels["counts"][view])]),
+            flipped=bool(labels["flipped"][view]),
+            features=np.array(self.features(meta=meta)[view]),
+        )
 
     def texts(self) -> list[str]:
         """Every prompt as training may show it (mirrored in flipped views), deduplicated."""
@@ -301,32 +334,28 @@ class PoolDataset(Dataset):
     same one; items carry the cached frozen features instead of an image.
     """
 
-    def __init__(self, pool: ViewPool, seed: int):
+    def __init__(self, pool: ViewSource, seed: int):
         self.pool, self.seed = pool, seed
         self.meta = pool.feature_meta()
-        self.scene_prompts = pool.prompts()
 
     def __len__(self) -> int:
         return self.pool.recipe.num_views
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         epoch, view = divmod(int(index), len(self))
-        labels = self.pool.labels()
         k = self.pool.recipe.views_per_scene
         # A scene with nothing to ask for (no object left graspable, no absent prompt) lends
         # its place to the next scene's view, as the on-the-fly dataset does.
-        while not self.scene_prompts[view // k]:
+        while not (prompts := self.pool.scene_prompts(view // k)):
             view = (view + k) % len(self)
-        prompts = self.scene_prompts[view // k]
         rng = np.random.default_rng([self.seed, epoch, view, 17])
         prompt = prompts[int(rng.integers(len(prompts)))]
-        grasps = np.asarray(labels["grasps"][view, : int(labels["counts"][view])])
-        target, every = prompt_targets(grasps, prompt)
-        flipped = bool(labels["flipped"][view])
+        read = self.pool.read_view(view, self.meta)
+        target, every = prompt_targets(read.grasps, prompt)
         return {
-            "frozen": torch.from_numpy(np.array(self.pool.features(meta=self.meta)[view])),
-            "gt_instance_ids": torch.from_numpy(np.array(labels["ids"][view])),
-            "prompt": prompt_text(prompt, flipped),
+            "frozen": torch.from_numpy(read.features),
+            "gt_instance_ids": torch.from_numpy(read.instance_ids),
+            "prompt": prompt_text(prompt, read.flipped),
             "gt_present": prompt.object_index is not None,
             "gt_grasps": torch.from_numpy(np.ascontiguousarray(target)),
             "gt_all_grasps": torch.from_numpy(np.ascontiguousarray(every)),
