@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import statistics
 import sys
 import tempfile
 import time
@@ -40,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from bench import compare_report, results_sections
+from maskgrasp.timing import median_ms
 
 THREADS = 2
 DEFAULT_MANIFEST = Path("configs/compare.toml")
@@ -107,7 +107,7 @@ def measure_model(model: Any, exported: Path | None, runs: int, warmup: int) -> 
         counter = FlopCounterMode(display=False)
         with counter:
             forward()
-        eager = _median_ms(forward, runs, warmup)
+        eager = median_ms(forward, runs, warmup)
     counts = count_parameters(model)["total"]
     onnx = measure_onnxruntime(model, exported, image, tokens, mask, runs, warmup)
     return {
@@ -117,17 +117,6 @@ def measure_model(model: Any, exported: Path | None, runs: int, warmup: int) -> 
         "latency_ms": {"eager": eager, "onnxruntime": onnx["ms"]},
         "onnx_source": onnx["source"],
     }
-
-
-def _median_ms(function: Any, runs: int, warmup: int) -> float:
-    for _ in range(warmup):
-        function()
-    times = []
-    for _ in range(runs):
-        started = time.perf_counter()
-        function()
-        times.append((time.perf_counter() - started) * 1000)
-    return float(statistics.median(times))
 
 
 def measure_onnxruntime(
@@ -154,7 +143,7 @@ def measure_onnxruntime(
         def run() -> None:
             network.run(image_array, [1], tokens_array, mask_array)
 
-        return {"ms": _median_ms(run, runs, warmup), "source": source}
+        return {"ms": median_ms(run, runs, warmup), "source": source}
 
 
 def _export_grasp_graphs(model: Any, image: Any, tokens: Any, mask: Any, folder: Path) -> None:

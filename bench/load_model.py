@@ -10,12 +10,13 @@ from __future__ import annotations
 import io
 import statistics
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from PIL import Image, ImageDraw
+
+from maskgrasp.timing import median_ms, sample_ms
 
 CACHED_PROMPT = "pick up the red mug by its handle"
 COLOURS = ["red", "blue", "green", "yellow", "black", "white", "orange", "purple"]
@@ -118,17 +119,3 @@ def batch_cost(model_dir: Path, sizes: tuple[int, ...] = (1, 2, 4, 8), rounds: i
         }
         for size in sizes
     }
-
-
-def sample_ms(function: Callable[[], Any], repeats: int) -> list[float]:
-    function()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append((time.perf_counter() - start) * 1000)
-    return times
-
-
-def median_ms(function: Callable[[], Any], repeats: int) -> float:
-    return statistics.median(sample_ms(function, repeats))

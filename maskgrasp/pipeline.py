@@ -36,6 +36,7 @@ from maskgrasp import geometry, imageio
 from maskgrasp.card import ModelCard, ModelFolderError
 from maskgrasp.preprocess import model_input
 from maskgrasp.sessions import SessionSettings, active_provider, create_session
+from maskgrasp.timing import median_ms
 
 FloatArray = NDArray[np.float32]
 GripperFilter = Callable[[NDArray[np.float64]], NDArray[np.bool_]]
@@ -407,13 +408,7 @@ class GraspPipeline:
     def time_model(self, frame: Frame, embeddings: list[FloatArray], repeats: int) -> float:
         """Median ms of image encoder + grasp decoder for one frame, after one warm-up run."""
         images = frame.model_input[None]  # [1,3,S,S]
-        times = []
-        for index in range(repeats + 1):
-            started = time.perf_counter()
-            self.grasp_network(images, [len(embeddings)], embeddings)
-            if index:
-                times.append((time.perf_counter() - started) * 1000.0)
-        return float(np.median(times))
+        return median_ms(lambda: self.grasp_network(images, [len(embeddings)], embeddings), repeats)
 
     def warmup(self, runs: int = 3) -> dict[str, float]:
         """Run every graph a few times; returns the median ms of the grasp network and text."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from conftest import REPO_ROOT
@@ -130,3 +131,19 @@ def test_serving_efficiency_overhead_and_window_comparison(
         "batch cost per frame",
     ):
         assert line in done.stdout, done.stdout[-2000:]
+
+
+def test_timing_counts_warmup_apart_and_measures_the_call() -> None:
+    from maskgrasp.timing import median_ms, sample_ms
+
+    calls: list[float] = []
+
+    def sleep_3ms() -> None:
+        calls.append(time.perf_counter())
+        time.sleep(0.003)
+
+    samples = sample_ms(sleep_3ms, repeats=4, warmup=2)
+    assert len(calls) == 6 and len(samples) == 4
+    assert all(3.0 <= sample < 50.0 for sample in samples)
+    assert 3.0 <= median_ms(sleep_3ms, repeats=3, warmup=0) < 50.0
+    assert len(calls) == 9
