@@ -345,8 +345,12 @@ def train(recipe: dict[str, Any]) -> Path:
     timings: dict[str, float] = {}
     stages = ["grasp"]
     core_config = getattr(model, "config", None)
-    pretrain = getattr(core_config, "use_segmentation", False) and not extractor
-    if hasattr(model, "set_stage") and pretrain:
+    pretrain = (
+        hasattr(model, "set_stage")
+        and bool(getattr(core_config, "use_segmentation", False))
+        and not extractor
+    )
+    if pretrain:
         stages.insert(0, "segmentation")
     if state.get("stage") == "grasp":
         stages = ["grasp"]
@@ -359,9 +363,8 @@ def train(recipe: dict[str, Any]) -> Path:
         unwrap(model).eval()
         extra = {
             "timings": timings,
-            "segmentation_steps": int(recipe["segmentation"]["steps"])
-            if "segmentation" in stages
-            else 0,
+            # This run's recipe pretrains segmentation (a resumed grasp stage included).
+            "segmentation_steps": int(recipe["segmentation"]["steps"]) if pretrain else 0,
             "world_size": world,
         }
         torch.save(
