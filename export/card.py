@@ -98,24 +98,34 @@ def parameter_counts(
 
     in_encoder = _modules_run_by(model, run_encoder)
     in_decoder = _modules_run_by(model, lambda: model.decode(features, tokens, mask))
-    encoder_parameters: list[nn.Parameter] = []
-    decoder_parameters: list[nn.Parameter] = []
-    unused_parameters: list[nn.Parameter] = []
+    # A submodule whose parameters its parent applies itself (nn.MultiheadAttention's out_proj
+    # goes through F.multi_head_attention_forward) is never entered: it runs where its parent does.
+    parent_of = {id(child): parent for parent in model.modules() for child in parent.children()}
+
+    def graph_of(module: nn.Module) -> str:
+        while module is not model:
+            if id(module) in in_encoder:
+                return "image_encoder"
+            if id(module) in in_decoder:
+                return "grasp_decoder"
+            module = parent_of[id(module)]
+        return "unused_by_graphs"
+
+    buckets: dict[str, list[nn.Parameter]] = {
+        "image_encoder": [],
+        "grasp_decoder": [],
+        "unused_by_graphs": list(model.parameters(recurse=False)),
+    }
     for module in model.modules():
-        own = list(module.parameters(recurse=False))
-        if id(module) in in_encoder and module is not model:
-            encoder_parameters += own
-        elif id(module) in in_decoder and module is not model:
-            decoder_parameters += own
-        else:
-            unused_parameters += own
+        if module is not model:
+            buckets[graph_of(module)] += list(module.parameters(recurse=False))
     grasp_network = _count(list(model.parameters()))
     # The text encoder is frozen by design: it is never trained with the grasp network.
     text_total = sum(p.numel() for p in transformer.parameters())
     return {
-        "image_encoder": _count(encoder_parameters),
-        "grasp_decoder": _count(decoder_parameters),
-        "unused_by_graphs": _count(unused_parameters),
+        "image_encoder": _count(buckets["image_encoder"]),
+        "grasp_decoder": _count(buckets["grasp_decoder"]),
+        "unused_by_graphs": _count(buckets["unused_by_graphs"]),
         "grasp_network": grasp_network,
         "text_encoder": {"trainable": 0, "frozen": text_total, "total": text_total},
     }

@@ -252,3 +252,18 @@ def test_the_card_counts_the_samples_each_stage_saw() -> None:
     baseline = load_recipe(repo / "configs" / "baseline_ggcnn_text.toml")
     assert samples_seen({"recipe": baseline}) == {"grasp": 1_200 * 16, "segmentation": 0}
     assert samples_seen({"step": 0}) == {}  # a random initialisation has no recipe
+
+
+def test_card_counts_every_maskgrasp_parameter_in_the_graph_that_applies_it() -> None:
+    """nn.MultiheadAttention applies its out_proj itself: it is the decoder's, not unused."""
+    from export.card import parameter_counts
+    from maskgrasp.model.config import MaskGraspConfig
+    from maskgrasp.model.maskgrasp import MaskGrasp
+
+    model = MaskGrasp(MaskGraspConfig(pretrained_backbone=False)).eval()
+    counts = parameter_counts(model, torch.nn.Linear(2, 2), 224, 384)
+    assert counts["unused_by_graphs"]["total"] == 0
+    assert (
+        counts["image_encoder"]["total"] + counts["grasp_decoder"]["total"]
+        == counts["grasp_network"]["total"]
+    )
