@@ -52,7 +52,7 @@ from maskgrasp.pipeline import (
     RequestOptions,
 )
 from maskgrasp.sessions import SessionSettings
-from service import pose
+from service import depth, pose
 from service.admission import Admission, Ticket
 from service.batching import Answer, BatchQueue, Job, Outcome, Prepared
 from service.errors import ApiError
@@ -226,14 +226,14 @@ class Engine:
         if query.depth_bytes is not None:
             try:
                 intrinsics = pose.CameraIntrinsics.from_fields(dict(query.intrinsics))
-                depth_m = pose.decode_depth(
+                depth_m = depth.decode_depth(
                     query.depth_bytes,
                     depth_scale=intrinsics.depth_scale if intrinsics else 0.001,
                     max_pixels=settings.max_image_pixels,
                     max_bytes=settings.max_body_bytes,
                 )
-                pose.check_aligned(depth_m, header.width, header.height)
-            except pose.DepthError as error:
+                depth.check_aligned(depth_m, header.width, header.height)
+            except depth.DepthError as error:
                 raise ApiError(error.status_code, error.code, error.message) from None
             if intrinsics is not None:
                 camera = intrinsics

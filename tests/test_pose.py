@@ -1,4 +1,5 @@
-"""Tests of service.pose: depth decoding and limits, alignment, back-projection, quaternions.
+"""Tests of service.depth and service.pose: depth decoding and limits, alignment,
+back-projection, quaternions.
 
 Depth maps are built by hand (planes at known depths, holes, steps) and written as real 16-bit
 PNG and .npy files. Run with ``pytest tests/test_pose.py``.
@@ -14,11 +15,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from service.depth import DepthError, check_aligned, decode_depth
 from service.pose import (
     CameraIntrinsics,
-    DepthError,
-    check_aligned,
-    decode_depth,
     depth_estimates,
     exceeds_opening,
     grasp_poses,
