@@ -242,7 +242,7 @@ def run(
     import torch
 
     from maskgrasp.baselines.sanity import RandomGraspAnywhere, RandomGraspOnTarget, ShuffledPrompts
-    from maskgrasp.evaluate import CheckpointPredictor
+    from maskgrasp.predictors import CheckpointPredictor
 
     torch.set_num_threads(THREADS)
     data, entries = load_manifest(manifest)

@@ -55,7 +55,7 @@ def render(manifest: Path, out: Path, scenes: int, seed: int) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from maskgrasp.evaluate import CheckpointPredictor
+    from maskgrasp.predictors import CheckpointPredictor
 
     data, entries = load_manifest(manifest)
     samples = pick_samples(test_sets(data), scenes, seed)

@@ -10,7 +10,7 @@ A quantised artifact may lose at most 0.01 H and must keep the same top-1 grasp 
     python -m bench.quantization --reference-model models/default --model build/default_int8 \
         --data data/bench_v1/test --json results/image_int8.json [--require-rule]
 
-Both predictors come from maskgrasp.evaluate (the exported folder through maskgrasp.pipeline)
+Both predictors come from maskgrasp.predictors (the exported folder through maskgrasp.pipeline)
 and answer the same prompts; success and H carry 95% bootstrap intervals. With two exported
 folders the image encoders (and the whole grasp network) are also timed in this process:
 median onnxruntime `run`, batch 1, sessions from maskgrasp.sessions with the service's
@@ -33,15 +33,14 @@ import numpy as np
 
 from maskgrasp import geometry
 from maskgrasp.evaluate import (
-    Predictor,
     Record,
-    build_predictor,
     harmonic_interval,
     score_sample,
     split_datasets,
     summarise,
 )
 from maskgrasp.metrics import harmonic_mean
+from maskgrasp.predictors import Predictor, build_predictor
 
 SAME_GRASP_IOU = 0.9  # "the same top-1 grasp": nearly the same rectangle
 SAME_GRASP_ANGLE_DEG = 5.0

@@ -26,8 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from maskgrasp.evaluate import CheckpointPredictor, Record, collect_records, split_datasets
+from maskgrasp.evaluate import Record, collect_records, split_datasets
 from maskgrasp.metrics import auroc
+from maskgrasp.predictors import CheckpointPredictor
 
 BINS = 15
 

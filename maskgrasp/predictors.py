@@ -1,0 +1,105 @@
+"""The two ways a model is run for evaluation, behind one `Predictor` protocol: a training
+checkpoint in PyTorch, fed exactly as in training (`CheckpointPredictor`), or an exported folder
+through maskgrasp.pipeline, preprocessed as served (`ExportedPredictor`, the raw ranking).
+
+maskgrasp.evaluate, maskgrasp.calibration and the bench scripts score what `predict` returns:
+per sample the proposals' rectangles in original-image pixels, their score logits and the
+presence logit.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from maskgrasp import geometry
+
+
+class Predictor(Protocol):
+    def predict(self, raws: list[Any]) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """Raw samples -> per sample (rects [M,5] original pixels, score logits [M], presence)."""
+        ...
+
+
+class CheckpointPredictor:
+    """A training checkpoint run in PyTorch, fed exactly as in training (make_item)."""
+
+    def __init__(self, checkpoint: str | Path, device: str = "cpu"):
+        import torch
+
+        from maskgrasp.model.registry import load_checkpoint
+        from maskgrasp.text import TextEncoder
+
+        self.torch = torch
+        loaded: tuple[Any, dict[str, Any]] = load_checkpoint(checkpoint, map_location=device)
+        self.model, state = loaded
+        self.device = torch.device(device)
+        self.model.to(self.device)
+        text = state.get("text_encoder") or {}
+        path = text.get("path") if isinstance(text, dict) else None
+        self.text = TextEncoder(
+            path if path and Path(path).is_dir() else None,
+            max_tokens=int(text.get("max_tokens", 32)) if isinstance(text, dict) else 32,
+            device=device,
+        )
+        self.input_size = int(self.model.config.input_size)
+
+    def predict(self, raws: list[Any]) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        from maskgrasp.data.dataset import make_item
+
+        torch = self.torch
+        items = [make_item(raw, self.input_size) for raw in raws]
+        images = torch.stack([item["image"] for item in items]).to(self.device)
+        tokens, mask = self.text.encode([item["prompt"] for item in items])
+        with torch.inference_mode():
+            outputs = self.model.decode(
+                self.model.encode_image(images), tokens.to(self.device), mask.to(self.device)
+            )
+        results = []
+        for row, raw in enumerate(raws):
+            height, width = raw.image.shape[:2]
+            box = geometry.Letterbox.fit(width, height, self.input_size)
+            rects = box.to_original(outputs["pred_rects"][row].double().cpu().numpy())
+            scores = outputs["pred_scores"][row].double().cpu().numpy()
+            results.append((rects, scores, float(outputs["pred_presence"][row])))
+        return results
+
+
+class ExportedPredictor:
+    """An exported model folder run through maskgrasp.pipeline, preprocessed as served.
+
+    The pipeline returns the raw ranking (every proposal, before the service's outside-image
+    filter, gripper limits and NMS) by the `raw` request option; frames are batched.
+    """
+
+    def __init__(self, folder: str | Path):
+        from maskgrasp.pipeline import GraspPipeline
+
+        self.pipeline = GraspPipeline(folder)
+
+    def predict(self, raws: list[Any]) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        from maskgrasp.pipeline import Query, RequestOptions
+
+        options = RequestOptions(top_k=0, raw=True)
+        queries = [Query(self.pipeline.prepare(raw.image), [raw.prompt], options) for raw in raws]
+        answers, _ = self.pipeline.run(queries)
+        results = []
+        for (result,) in answers:
+            assert result.raw is not None
+            results.append((result.raw.rects, result.raw.score_logits, result.raw.presence_logit))
+        return results
+
+
+def build_predictor(
+    checkpoint: str | None, model: str | None, device: str = "cpu"
+) -> tuple[Predictor, dict[str, float]]:
+    """The predictor and its calibration (card's for an exported model, defaults otherwise)."""
+    from maskgrasp.card import Calibration
+
+    if model:
+        exported = ExportedPredictor(model)
+        return exported, exported.pipeline.calibration.to_dict()
+    assert checkpoint is not None
+    return CheckpointPredictor(checkpoint, device), Calibration().to_dict()
