@@ -38,11 +38,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import os
-import socket
 import statistics
-import subprocess
-import sys
 import time
 import uuid
 from collections import Counter
@@ -50,10 +46,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import httpx
 import numpy as np
 
-from bench.load_http import Sample, closed_loop, open_loop, raw_post, raw_request
+from bench.load_http import Sample, closed_loop, open_loop, raw_post, raw_request, spawn_server
 from bench.load_model import (
     CACHED_PROMPT,
     batch_cost,
@@ -245,35 +240,6 @@ def serving_figures(report: dict[str, Any]) -> dict[str, float]:
                 other_eight["throughput_rps"] * model_ms / 1000.0
             )
     return figures
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
-
-
-def spawn_server(
-    env_pairs: list[str], timeout_s: float = 60.0
-) -> tuple[subprocess.Popen[bytes], str]:
-    """`python -m service` on a free loopback port with extra MASKGRASP_* settings."""
-    port = free_port()
-    env = {**os.environ, **dict(pair.split("=", 1) for pair in env_pairs)}
-    command = [sys.executable, "-m", "service", "--host", "127.0.0.1", "--port", str(port)]
-    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise RuntimeError(f"server exited: {process.stderr.read().decode()[-2000:]}")  # type: ignore[union-attr]
-        try:
-            if httpx.get(url + "/readyz", timeout=1.0).status_code == 200:
-                return process, url
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.2)
-    process.terminate()
-    raise RuntimeError(f"server not ready after {timeout_s} s")
 
 
 async def run(args: argparse.Namespace, url: str) -> dict[str, Any]:

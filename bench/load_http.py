@@ -1,5 +1,5 @@
-"""How bench.load sends requests: `Sample`, the closed and open loops, and two minimal
-HTTP/1.1 clients (h11 over asyncio streams).
+"""How bench.load sends requests: `Sample`, the closed and open loops, two minimal HTTP/1.1
+clients (h11 over asyncio streams), and `spawn_server` (`--spawn`: the service on a free port).
 
 The overload burst sends each request on its own connection (`raw_post`), as that many
 separate clients would; closed loops give each worker one keep-alive connection
@@ -11,6 +11,10 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
+import socket
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -212,3 +216,32 @@ async def open_loop(
         tasks.append(asyncio.create_task(timed_post(client, body_for(index))))
     samples = list(await asyncio.gather(*tasks))
     return samples, time.perf_counter() - start
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def spawn_server(
+    env_pairs: list[str], timeout_s: float = 60.0
+) -> tuple[subprocess.Popen[bytes], str]:
+    """`python -m service` on a free loopback port with extra MASKGRASP_* settings."""
+    port = free_port()
+    env = {**os.environ, **dict(pair.split("=", 1) for pair in env_pairs)}
+    command = [sys.executable, "-m", "service", "--host", "127.0.0.1", "--port", str(port)]
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise RuntimeError(f"server exited: {process.stderr.read().decode()[-2000:]}")  # type: ignore[union-attr]
+        try:
+            if httpx.get(url + "/readyz", timeout=1.0).status_code == 200:
+                return process, url
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    process.terminate()
+    raise RuntimeError(f"server not ready after {timeout_s} s")
