@@ -95,7 +95,7 @@ def _size_cells(row: dict[str, Any]) -> list[str]:
     ]
 
 
-def _table(header: list[str], lines: list[list[str]]) -> list[str]:
+def table(header: list[str], lines: list[list[str]]) -> list[str]:
     rows = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     rows += ["| " + " | ".join(line) + " |" for line in lines]
     return rows + [""]
@@ -139,10 +139,10 @@ def table_1(models: list[dict[str, Any]]) -> list[str]:
         ]
         for row in sanity
     ]
-    return _table(header, lines)
+    return table(header, lines)
 
 
-def _recall_cells(figures: dict[str, Any] | None) -> list[str]:
+def recall_cells(figures: dict[str, Any] | None) -> list[str]:
     """top-1, recall@M, recall@64, top-1 | recalled, median rank of the first good proposal."""
     if not figures or figures.get("recall") is None:
         return ["–"] * 5
@@ -167,8 +167,8 @@ def recall_tables(models: list[dict[str, Any]]) -> list[str]:
             continue
         label = row["label"] if row["group"] != "sanity" else f"*sanity:* {row['label']}"
         for split in ("seen", "unseen"):
-            lines.append([label, split, *_recall_cells(row["accuracy"].get(split))])
-    out = _table(["Model", "Split", *RECALL_HEADER], lines)
+            lines.append([label, split, *recall_cells(row["accuracy"].get(split))])
+    out = table(["Model", "Split", *RECALL_HEADER], lines)
     kind_lines = []
     for row in models:
         if row["group"] != "main" or row.get("accuracy") is None:
@@ -177,11 +177,11 @@ def recall_tables(models: list[dict[str, Any]]) -> list[str]:
             kinds = (row["accuracy"].get(split) or {}).get("by_kind") or {}
             for kind, figures in kinds.items():
                 kind_lines.append(
-                    [row["label"], split, kind, str(figures["n"]), *_recall_cells(figures)]
+                    [row["label"], split, kind, str(figures["n"]), *recall_cells(figures)]
                 )
     if kind_lines:
         out += ["### By prompt kind (main rows)", ""]
-        out += _table(["Model", "Split", "Prompt kind", "n", *RECALL_HEADER], kind_lines)
+        out += table(["Model", "Split", "Prompt kind", "n", *RECALL_HEADER], kind_lines)
     return out
 
 
@@ -258,14 +258,14 @@ def render(results: dict[str, Any]) -> str:
                 seconds,
             ]
         )
-    out += _table(
+    out += table(
         ["Paper row", "Seen", "Unseen", "H printed", "2SU/(S+U)", "#Params", "Time"], paper_lines
     )
     out += ["⚠: the printed H is not 2SU/(S+U) (e.g. MaskGrasp + CLIP prints 0.45 for 0.48).", ""]
 
     out += ["## Ablations on our benchmark", ""]
     ablation_rows = [row for row in models if row["group"] in ("ablation", "main")]
-    out += _table(
+    out += table(
         ["Model", "Seen", "Unseen", "H", "Stands for (paper)"],
         [
             [row["label"], *_accuracy_cells(row), row.get("paper_row") or "–"]
@@ -273,7 +273,7 @@ def render(results: dict[str, Any]) -> str:
         ],
     )
     out += ["### The paper's ablation table (Grasp-Anything)", ""]
-    out += _table(
+    out += table(
         ["Paper row", "Seen", "Unseen", "H printed", "2SU/(S+U)"],
         [
             [n, f"{s:.3f}", f"{u:.3f}", f"{h:.3f}", _flagged_h(s, u, h)]
@@ -316,7 +316,7 @@ def render(results: dict[str, Any]) -> str:
                 _rate(absent.get("presence_auroc")),
             ]
         )
-    out += _table(
+    out += table(
         [
             "Model",
             "Threshold",

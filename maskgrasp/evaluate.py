@@ -161,7 +161,8 @@ def summarise(
     said_present = said_present >= threshold
     present_flags = np.array([r.present for r in records], dtype=bool)
     false_grasp = said_present[~present_flags].astype(float)
-    gated = top1 * said_present[present_flags] if len(present) else np.zeros(0)
+    answered = said_present[present_flags].astype(float)
+    gated = top1 * answered if len(present) else np.zeros(0)
 
     def rate(values: np.ndarray) -> float | None:
         return float(values.mean()) if len(values) else None
@@ -185,6 +186,9 @@ def summarise(
         "presence_threshold": threshold,
         "absent_false_grasp_rate": rate(false_grasp),
         "absent_false_grasp_rate_ci95": interval(false_grasp),
+        # Present targets the service answers with grasps (presence >= threshold).
+        "present_answered_rate": rate(answered),
+        "present_answered_rate_ci95": interval(answered),
         "success_at_presence_threshold": rate(gated),
         "success_at_presence_threshold_ci95": interval(gated),
         # How well presence alone separates present from absent targets (0.5 = chance).

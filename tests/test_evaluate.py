@@ -160,6 +160,8 @@ def test_summarise_known_values() -> None:
     assert summary["absent_false_grasp_rate"] == pytest.approx(0.5)
     # Said present (sigmoid(2) >= 0.5) and top-1 good: only the first prompt.
     assert summary["success_at_presence_threshold"] == pytest.approx(0.25)
+    # Present prompts said present: logits 2, 2, -2, 2 -> 3 of 4.
+    assert summary["present_answered_rate"] == pytest.approx(0.75)
     assert summary["proposals"] == 100
     assert summary["recall"] == pytest.approx(0.75)
     assert summary["recall_at_64"] == pytest.approx(0.5)
