@@ -4,6 +4,7 @@
 # with the int8 text encoder, check the quantised artifact against the fp32 checkpoint, and ship
 # the int8 image encoder only if it keeps the rule for quantised artifacts.
 #   scripts/ship_default_model.sh [RUN_DIR]     (default runs/maskgrasp_long, the shipped run)
+# Then scripts/shipped_figures.sh measures what docs/results.md reports of the shipped model.
 # Needs the benchmark-v1 folders of docs/data.md under data/bench_v1/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
