@@ -194,6 +194,39 @@ def _feasible(
     return keep
 
 
+def scene_object(
+    candidate: PlacedObject,
+    layer: dict,
+    object_id: int,
+    colour: str,
+    id_map: np.ndarray,
+    part_map: np.ndarray,
+    parts_within_feasible: bool = False,
+) -> SceneObject:
+    """One placed object as labelled: its visible mask, the grasps a gripper could execute
+    there, its centre and area, and each named part's mask and grasps. Generator 2 keeps a
+    part's grasps among the object's feasible ones (`parts_within_feasible`); generator 1,
+    frozen, checked the part's region alone."""
+    mask = id_map == object_id
+    keep = _feasible(candidate.grasps, object_id, id_map, mask)
+    obj = SceneObject(candidate.model.category, colour, mask, candidate.grasps[keep])
+    obj.area = int(mask.sum())
+    rows, cols = np.nonzero(mask)
+    obj.centre = (float(cols.mean()), float(rows.mean())) if obj.area else (0.0, 0.0)
+    for part_slot, part in enumerate(layer["part_names"], start=1):
+        if part in UNNAMED_PARTS:
+            continue
+        part_mask = mask & (part_map == part_slot)
+        on_part = np.array([name == part for name in candidate.grasp_parts], dtype=bool)
+        if parts_within_feasible:
+            on_part &= keep
+        part_keep = on_part & _feasible(candidate.grasps, object_id, id_map, part_mask)
+        if part_keep.any():
+            obj.part_masks[part] = part_mask
+            obj.part_grasps[part] = candidate.grasps[part_keep]
+    return obj
+
+
 def _place_objects(
     rng: np.random.Generator, names: list[str], size: int
 ) -> tuple[list[PlacedObject], list[dict], np.ndarray, np.ndarray]:
@@ -301,27 +334,10 @@ def generate_scene(
     object_tones = [_instance_colours(rng, p.model.category) for p in placed]
     image = composite_objects(rng, table, layers, [tones for _, tones in object_tones], id_map)
 
-    objects: list[SceneObject] = []
-    for slot, (candidate, layer) in enumerate(zip(placed, layers, strict=True)):
-        object_id = slot + 1
-        mask = id_map == object_id
-        keep = _feasible(candidate.grasps, object_id, id_map, mask)
-        obj = SceneObject(
-            candidate.model.category, object_tones[slot][0], mask, candidate.grasps[keep]
-        )
-        obj.area = int(mask.sum())
-        rows, cols = np.nonzero(mask)
-        obj.centre = (float(cols.mean()), float(rows.mean())) if obj.area else (0.0, 0.0)
-        for part_slot, part in enumerate(layer["part_names"], start=1):
-            if part in UNNAMED_PARTS:
-                continue
-            part_mask = mask & (part_map == part_slot)
-            on_part = np.array([name == part for name in candidate.grasp_parts], dtype=bool)
-            part_keep = on_part & _feasible(candidate.grasps, object_id, id_map, part_mask)
-            if part_keep.any():
-                obj.part_masks[part] = part_mask
-                obj.part_grasps[part] = candidate.grasps[part_keep]
-        objects.append(obj)
+    objects = [
+        scene_object(candidate, layer, slot + 1, object_tones[slot][0], id_map, part_map)
+        for slot, (candidate, layer) in enumerate(zip(placed, layers, strict=True))
+    ]
 
     targets = [
         i for i, obj in enumerate(objects)

@@ -46,14 +46,13 @@ from maskgrasp.data.scene import (
     ABSENT_FRACTION,
     GENERATOR_V2,
     SPLIT_CODES,
-    UNNAMED_PARTS,
     Prompt,
     Scene,
     SceneObject,
     _composition_ok,
-    _feasible,
     _instance_colours,
     scene_id,
+    scene_object,
 )
 from maskgrasp.data.shapes import PlacedObject, place
 from maskgrasp.data.vocabulary import BY_NAME, SEEN, UNSEEN, categories_for
@@ -191,24 +190,10 @@ def generate_scene_v2(seed: int, split: str, index: int, size: int = 416) -> Sce
     objects: list[SceneObject] = []
     referents: list[phrasing.Referent] = []
     for slot, (candidate, layer) in enumerate(zip(placed, layers, strict=True)):
-        object_id = slot + 1
-        mask = id_map == object_id
-        keep = _feasible(candidate.grasps, object_id, id_map, mask)
-        obj = SceneObject(
-            candidate.model.category, object_tones[slot][0], mask, candidate.grasps[keep]
-        )
-        obj.area = int(mask.sum())
-        rows, cols = np.nonzero(mask)
-        obj.centre = (float(cols.mean()), float(rows.mean())) if obj.area else (0.0, 0.0)
-        for part_slot, part in enumerate(layer["part_names"], start=1):
-            if part in UNNAMED_PARTS:
-                continue
-            part_mask = mask & (part_map == part_slot)
-            on_part = np.array([name == part for name in candidate.grasp_parts], dtype=bool)
-            part_keep = on_part & keep & _feasible(candidate.grasps, object_id, id_map, part_mask)
-            if part_keep.any():
-                obj.part_masks[part] = part_mask
-                obj.part_grasps[part] = candidate.grasps[part_keep]
+        obj = scene_object(
+            candidate, layer, slot + 1, object_tones[slot][0], id_map, part_map,
+            parts_within_feasible=True,
+        )  # fmt: skip
         objects.append(obj)
         referents.append(
             phrasing.Referent(
