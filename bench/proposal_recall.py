@@ -38,12 +38,8 @@ import numpy as np
 import torch
 
 from maskgrasp import geometry
-from maskgrasp.data.dataset import (
-    SyntheticSceneDataset,
-    _jpeg_roundtrip,
-    make_item,
-    raw_from_scene,
-)
+from maskgrasp.data.dataset import SyntheticSceneDataset
+from maskgrasp.data.items import jpeg_roundtrip, make_item, raw_from_scene
 from maskgrasp.data.scene import generate_scene
 from maskgrasp.evaluate import first_good_rank
 from maskgrasp.losses import proposal_loss
@@ -92,7 +88,7 @@ def validation_views(
     while sum(len(r) for r in records) < prompts:
         scene = generate_scene(seed, split, index, version=generator)
         index += 1
-        scene.image = _jpeg_roundtrip(scene.image)  # as the on-disk test sets
+        scene.image = jpeg_roundtrip(scene.image)  # as the on-disk test sets
         items = [
             (scene.prompts[i], make_item(raw_from_scene(scene, i), size))
             for i, prompt in enumerate(scene.prompts)

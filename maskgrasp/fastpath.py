@@ -27,15 +27,9 @@ from torch import nn
 from torch.nn.attention import SDPBackend, sdpa_kernel
 
 from maskgrasp.data.augment import CameraSimulation
-from maskgrasp.data.dataset import Augmentation
-from maskgrasp.data.pool import (
-    PoolDataset,
-    ViewPool,
-    ViewSource,
-    collate_pool,
-    feature_key,
-    split_frozen,
-)
+from maskgrasp.data.items import Augmentation
+from maskgrasp.data.pool import ViewPool, ViewSource, feature_key
+from maskgrasp.data.pool_batches import PoolDataset, collate_pool, split_frozen
 from maskgrasp.data.pool_images import RenderedViews, collate_pool_images
 from maskgrasp.data.scene import generator_version
 from maskgrasp.data.stream import StepSampler, epoch_order, step_loader

@@ -47,7 +47,7 @@ class CheckpointPredictor:
         self.input_size = int(self.model.config.input_size)
 
     def predict(self, raws: list[Any]) -> list[tuple[np.ndarray, np.ndarray, float]]:
-        from maskgrasp.data.dataset import make_item
+        from maskgrasp.data.items import make_item
 
         torch = self.torch
         items = [make_item(raw, self.input_size) for raw in raws]

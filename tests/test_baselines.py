@@ -16,7 +16,8 @@ import torch
 from maskgrasp.baselines import BASELINES, build_baseline
 from maskgrasp.baselines.dense import DenseDecodeConfig, PeakDecoder
 from maskgrasp.baselines.losses import dense_grasp_losses, grasp_target_maps
-from maskgrasp.data.dataset import SyntheticSceneDataset, collate_samples
+from maskgrasp.data.dataset import SyntheticSceneDataset
+from maskgrasp.data.items import collate_samples
 from maskgrasp.geometry import to_grasp_anything
 from maskgrasp.metrics import grasp_success
 from maskgrasp.model.registry import build_model, config_dict, count_parameters

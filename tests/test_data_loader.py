@@ -21,11 +21,8 @@ import torch
 
 from maskgrasp.data import IMAGENET_MEAN, IMAGENET_STD
 from maskgrasp.data.check import check_folder
-from maskgrasp.data.dataset import (
-    GraspAnythingDataset,
-    SyntheticSceneDataset,
-    collate_samples,
-)
+from maskgrasp.data.dataset import GraspAnythingDataset, SyntheticSceneDataset
+from maskgrasp.data.items import collate_samples
 from maskgrasp.data.layout import DataError, index_folder, safe_unpickle
 from maskgrasp.data.synth import generate_folder
 

@@ -20,14 +20,8 @@ import pytest
 import torch
 
 from maskgrasp.data import pool as pool_module
-from maskgrasp.data.pool import (
-    PoolDataset,
-    ViewPool,
-    collate_pool,
-    feature_key,
-    ids_to_masks,
-    split_frozen,
-)
+from maskgrasp.data.pool import ViewPool, feature_key
+from maskgrasp.data.pool_batches import PoolDataset, collate_pool, ids_to_masks, split_frozen
 from maskgrasp.data.scene import GENERATOR_V1
 from maskgrasp.data.views import ViewRecipe, render_views
 from maskgrasp.fastpath import CachedForward

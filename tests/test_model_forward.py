@@ -10,7 +10,8 @@ import math
 import pytest
 import torch
 
-from maskgrasp.data.dataset import SyntheticSceneDataset, collate_samples
+from maskgrasp.data.dataset import SyntheticSceneDataset
+from maskgrasp.data.items import collate_samples
 from maskgrasp.losses import maskgrasp_losses
 from maskgrasp.model.backbone import Backbone
 from maskgrasp.model.config import MaskGraspConfig

@@ -84,7 +84,7 @@ def test_runtime_matches_pytorch_end_to_end(
 def test_runtime_input_is_the_training_input(tiny_model_dir: Path, size: tuple[int, int]) -> None:
     # The service must resample exactly as training did: a Pillow resize here once changed
     # the trained model's top-1 grasp on ~45% of test prompts.
-    from maskgrasp.data.dataset import RawSample, make_item
+    from maskgrasp.data.items import RawSample, make_item
 
     pipeline = open_pipeline(tiny_model_dir)
     pixels = scene_image(*size)

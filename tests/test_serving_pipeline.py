@@ -23,7 +23,8 @@ from PIL import Image
 
 from bench.load import make_test_image
 from maskgrasp import imageio
-from maskgrasp.data.dataset import GraspAnythingDataset, make_item
+from maskgrasp.data.dataset import GraspAnythingDataset
+from maskgrasp.data.items import make_item
 from service.engine import Engine, Outcome
 from service.metrics import ServiceMetrics
 from service.parsing import GraspQuery

@@ -11,7 +11,7 @@ resolution, and moves masks and grasps with the resize:
     at a random quality
 
 The geometric augmentation (flip, rotation, zoom) and the letterbox into the model input stay in
-maskgrasp.data.dataset.make_item. ``python -m maskgrasp.data.augment OUT.png`` writes a strip of
+maskgrasp.data.items.make_item. ``python -m maskgrasp.data.augment OUT.png`` writes a strip of
 simulated views of one scene.
 """
 

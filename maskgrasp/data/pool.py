@@ -15,7 +15,8 @@ Labels live in `ROOT/<view key>/` (ViewRecipe.key: generator version, seeds, siz
 and features in `ROOT/<view key>/features/<feature key>/` (the view key plus a digest of the
 frozen weights and the storage dtype), so a change to any of them builds a new cache instead of
 reading a stale one. Building is resumable by chunks of scenes; `python -m maskgrasp.data.pool
---help` builds one from a checkpoint, the trainer builds its own (maskgrasp.train).
+--help` builds one from a checkpoint, the trainer builds its own (maskgrasp.train); the trainer's
+batches come from it by maskgrasp.data.pool_batches.
 """
 
 from __future__ import annotations
@@ -31,18 +32,14 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset, IterableDataset, get_worker_info
+from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from maskgrasp.data.dataset import _pad
 from maskgrasp.data.views import (
-    BACKGROUND,
     ScenePrompt,
     ViewRecipe,
-    prompt_targets,
     prompt_text,
     render_views,
 )
-from maskgrasp.model.maskgrasp import FrozenFeatures
 
 CHUNK_SCENES = 512
 MAX_GRASPS = 192
@@ -325,85 +322,6 @@ class ViewPool:
             self._done(folder, chunk).parent.mkdir(parents=True, exist_ok=True)
             self._done(folder, chunk).touch()
         return (stop - start) * k
-
-
-class PoolDataset(Dataset):
-    """Training samples of a built pool: item `epoch * V + view` is one prompt of that view.
-
-    The prompt is drawn from (seed, epoch, view), so a resumed run or another rank draws the
-    same one; items carry the cached frozen features instead of an image.
-    """
-
-    def __init__(self, pool: ViewSource, seed: int):
-        self.pool, self.seed = pool, seed
-        self.meta = pool.feature_meta()
-
-    def __len__(self) -> int:
-        return self.pool.recipe.num_views
-
-    def __getitem__(self, index: int) -> dict[str, Any]:
-        epoch, view = divmod(int(index), len(self))
-        k = self.pool.recipe.views_per_scene
-        # A scene with nothing to ask for (no object left graspable, no absent prompt) lends
-        # its place to the next scene's view, as the on-the-fly dataset does.
-        while not (prompts := self.pool.scene_prompts(view // k)):
-            view = (view + k) % len(self)
-        rng = np.random.default_rng([self.seed, epoch, view, 17])
-        prompt = prompts[int(rng.integers(len(prompts)))]
-        read = self.pool.read_view(view, self.meta)
-        target, every = prompt_targets(read.grasps, prompt)
-        return {
-            "frozen": torch.from_numpy(read.features),
-            "gt_instance_ids": torch.from_numpy(read.instance_ids),
-            "prompt": prompt_text(prompt, read.flipped),
-            "gt_present": prompt.object_index is not None,
-            "gt_grasps": torch.from_numpy(np.ascontiguousarray(target)),
-            "gt_all_grasps": torch.from_numpy(np.ascontiguousarray(every)),
-            "sample_id": f"v{view}",
-            "category": prompt.category,
-        }
-
-
-def split_frozen(
-    frozen: torch.Tensor, shapes: list[tuple[int, ...]], channels_last: bool = False
-) -> FrozenFeatures:
-    """Flat cached rows [B,F] (each tensor stored channels-last) -> float32 FrozenFeatures.
-
-    One copy per tensor, straight into float32 and the model's memory format.
-    """
-    tensors, offset = [], 0
-    for channels, height, width in shapes:
-        size = channels * height * width
-        stored = frozen[:, offset : offset + size].reshape(-1, height, width, channels)  # [B,H,W,C]
-        tensor = stored.permute(0, 3, 1, 2).float()  # [B,C,H,W], channels-last strides
-        tensors.append(tensor if channels_last else tensor.contiguous())
-        offset += size
-    return FrozenFeatures(tensors[:4], tensors[4] if len(tensors) > 4 else None)
-
-
-def collate_pool(items: list[dict[str, Any]]) -> dict[str, Any]:
-    """Stack pool items; the ragged grasp lists are zero-padded with `*_valid` masks."""
-    batch: dict[str, Any] = {
-        "frozen": torch.stack([item["frozen"] for item in items]),
-        "gt_instance_ids": torch.stack([item["gt_instance_ids"] for item in items]),
-        "prompt": [item["prompt"] for item in items],
-        "gt_present": torch.tensor([item["gt_present"] for item in items], dtype=torch.bool),
-        "sample_id": [item["sample_id"] for item in items],
-        "category": [item["category"] for item in items],
-    }
-    for key in ("gt_grasps", "gt_all_grasps"):
-        tensors = [item[key].reshape(-1, 5) for item in items]
-        batch[key], batch[f"{key}_valid"] = _pad(tensors)
-    return batch
-
-
-def ids_to_masks(instance_ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Id maps [B,S,S] -> binary masks [B,I,S,S] and validity [B,I] (the on-the-fly form)."""
-    ids = instance_ids.long()
-    count = int(ids.masked_fill(ids == BACKGROUND, -1).max()) + 1
-    objects = torch.arange(max(count, 0), device=ids.device)
-    masks = (ids[:, None] == objects[None, :, None, None]).float()  # [B,I,S,S]
-    return masks, masks.flatten(2).any(-1)
 
 
 def main(argv: list[str] | None = None) -> int:

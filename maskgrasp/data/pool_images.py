@@ -24,7 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from maskgrasp.data.pool import MAX_GRASPS, PoolDataset, ViewRead, collate_pool
+from maskgrasp.data.pool import MAX_GRASPS, ViewRead
+from maskgrasp.data.pool_batches import PoolDataset, collate_pool
 from maskgrasp.data.views import ScenePrompt, View, ViewRecipe, render_views
 
 

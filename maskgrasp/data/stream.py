@@ -15,7 +15,8 @@ from typing import Any
 import torch
 from torch.utils.data import DataLoader, Sampler
 
-from maskgrasp.data.dataset import GraspAnythingDataset, SyntheticSceneDataset, collate_samples
+from maskgrasp.data.dataset import GraspAnythingDataset, SyntheticSceneDataset
+from maskgrasp.data.items import collate_samples
 
 
 class StepSampler(Sampler[int]):

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from maskgrasp.data.augment import CameraSimulation, simulate_camera
-from maskgrasp.data.dataset import Augmentation, RawSample, _jpeg_roundtrip, make_item
+from maskgrasp.data.items import Augmentation, RawSample, jpeg_roundtrip, make_item
 from maskgrasp.data.prompts import mirror_prompt
 from maskgrasp.data.scene import GENERATOR_VERSION, Scene, generate_scene
 from maskgrasp.preprocess import pixel_centre_warp
@@ -139,7 +139,7 @@ def render_views(recipe: ViewRecipe, scene_index: int) -> tuple[list[View], list
                 scene.image, ids, grasps, rng, recipe.camera, BACKGROUND
             )
         else:  # as the on-the-fly path: the on-disk test sets' JPEG quality
-            image, moved_ids, moved = _jpeg_roundtrip(scene.image), ids, grasps
+            image, moved_ids, moved = jpeg_roundtrip(scene.image), ids, grasps
         raw = RawSample(
             image=image,
             prompt="",
