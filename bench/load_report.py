@@ -9,7 +9,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from maskgrasp.pipeline import STAGES as PIPELINE_STAGES
+from maskgrasp.pipeline_types import STAGES as PIPELINE_STAGES
 
 STAGES = (*PIPELINE_STAGES, "total")
 

@@ -16,17 +16,17 @@ the benches and the runtime CLI. The stages, each written once:
     [answer], timing = pipeline.run([Query(frame, ["the red mug"], RequestOptions(top_k=5))])
 
 A request's answer does not depend on its batch-mates beyond float rounding (tests check the
-top-1 grasp). Sessions come from maskgrasp.sessions; the card from maskgrasp.card; decoding
-uses maskgrasp.geometry, whose docstring defines the grasp convention.
+top-1 grasp). What goes in and out (Query, Frame, PromptResult, the stage names) is in
+maskgrasp.pipeline_types. Sessions come from maskgrasp.sessions; the card from maskgrasp.card;
+decoding uses maskgrasp.geometry, whose docstring defines the grasp convention.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,83 +34,28 @@ from tokenizers import Tokenizer
 
 from maskgrasp import geometry, imageio
 from maskgrasp.card import ModelCard, ModelFolderError
+from maskgrasp.pipeline_types import (
+    MODEL,
+    POSTPROCESS,
+    STAGES,
+    TEXT,
+    EmbeddingCache,
+    FloatArray,
+    Frame,
+    PromptResult,
+    Query,
+    RawRanking,
+    RequestOptions,
+)
 from maskgrasp.preprocess import model_input
 from maskgrasp.sessions import SessionSettings, active_provider, create_session
 from maskgrasp.timing import median_ms
-
-FloatArray = NDArray[np.float32]
-GripperFilter = Callable[[NDArray[np.float64]], NDArray[np.bool_]]
-PoseFunction = Callable[[NDArray[np.float64]], list[Any]]
-# The stages as answers and metrics name them (timing_ms keys), in order.
-DECODE, TEXT, MODEL, POSTPROCESS = "decode", "text", "model", "postprocess"
-STAGES = (DECODE, TEXT, MODEL, POSTPROCESS)
 
 __all__ = ["GraspPipeline", "ModelFolderError", "Query", "RequestOptions", "STAGES"]
 
 
 def sigmoid(values: NDArray[Any]) -> NDArray[np.float64]:
     return 1.0 / (1.0 + np.exp(-np.asarray(values, dtype=np.float64)))
-
-
-class EmbeddingCache(Protocol):
-    def key(self, prompt: str) -> str: ...
-    def get(self, key: str) -> FloatArray | None: ...
-    def put(self, key: str, embedding: FloatArray) -> None: ...
-
-
-@dataclass
-class Frame:
-    """One picture ready for the image encoder."""
-
-    model_input: FloatArray  # [3,S,S]
-    letterbox: geometry.Letterbox  # maps model-input pixels back to the original picture
-    width: int
-    height: int
-
-
-@dataclass
-class RequestOptions:
-    top_k: int = 5
-    nms_iou: float = 0.3
-    max_opening_px: float | None = None
-    min_jaw_px: float | None = None
-    gripper_filter: GripperFilter | None = None  # e.g. metric limits from depth (service.pose)
-    poses: PoseFunction | None = None  # kept grasps [N,5] → one pose per grasp
-    raw: bool = False  # also return every proposal before filters and NMS (evaluation)
-
-
-@dataclass
-class Query:
-    frame: Frame
-    prompts: list[str]
-    options: RequestOptions = field(default_factory=RequestOptions)
-    embeddings: list[FloatArray] | None = None  # [k_i,D] per prompt; None: encoded in `run`
-
-
-@dataclass
-class RawRanking:
-    """Every proposal of one prompt as the scorer ranks it (original pixels, logits)."""
-
-    rects: NDArray[np.float64]  # [M,5]
-    score_logits: NDArray[np.float64]  # [M]
-    presence_logit: float
-
-
-@dataclass
-class PromptResult:
-    """One prompt's answer; grasps in original-image pixels, best first."""
-
-    prompt: str
-    found: bool
-    presence: float
-    grasps: NDArray[np.float64]  # [N,5] (x, y, w, h, angle_rad)
-    scores: NDArray[np.float64]  # [N] calibrated probabilities
-    corners: NDArray[np.float64]  # [N,4,2]
-    dropped_by_gripper_limits: int
-    candidates: int  # proposals inside the image, before gripper limits and NMS
-    poses: list[Any] | None = None
-    attention: FloatArray | None = None  # [Hf,Wf] when the decoder outputs one
-    raw: RawRanking | None = None
 
 
 class GraspNetwork:

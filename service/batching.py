@@ -25,7 +25,7 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
-from maskgrasp.pipeline import PromptResult, Query
+from maskgrasp.pipeline_types import PromptResult, Query
 from service import pose
 from service.admission import Ticket
 from service.parsing import GraspQuery

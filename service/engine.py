@@ -41,12 +41,12 @@ from typing import Any
 
 import numpy as np
 
-from maskgrasp.pipeline import (
+from maskgrasp.pipeline import GraspPipeline
+from maskgrasp.pipeline_types import (
     DECODE,
     MODEL,
     POSTPROCESS,
     TEXT,
-    GraspPipeline,
     PromptResult,
     Query,
     RequestOptions,
@@ -225,23 +225,17 @@ class Engine:
         )
         if query.depth_bytes is not None:
             try:
-                intrinsics = pose.CameraIntrinsics.from_fields(dict(query.intrinsics))
-                depth_m = depth.decode_depth(
+                added = pose.depth_options(
                     query.depth_bytes,
-                    depth_scale=intrinsics.depth_scale if intrinsics else 0.001,
+                    dict(query.intrinsics),
+                    (header.width, header.height),
+                    query.max_opening_m,
                     max_pixels=settings.max_image_pixels,
                     max_bytes=settings.max_body_bytes,
                 )
-                depth.check_aligned(depth_m, header.width, header.height)
             except depth.DepthError as error:
                 raise ApiError(error.status_code, error.code, error.message) from None
-            if intrinsics is not None:
-                camera = intrinsics
-                if query.max_opening_m is not None:
-                    options.gripper_filter = pose.metric_gripper_filter(
-                        depth_m, camera, query.max_opening_m
-                    )
-                options.poses = lambda grasps: pose.grasp_poses(grasps, depth_m, camera)
+            options.gripper_filter, options.poses = added.gripper_filter, added.poses
         frame = pipeline.prepare(image)
         decoded = time.perf_counter()
         try:

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from maskgrasp.geometry import as_grasps, within_gripper_limits
-from service.depth import DepthError
+from service.depth import DepthError, check_aligned, decode_depth
 
 # The part of the rectangle whose depth is trusted: the fingers' ends touch the background and
 # the jaw's edges may overhang the object, so only the central region is sampled.
@@ -291,6 +291,45 @@ def metric_gripper_filter(
         return np.asarray(executable | unknown, dtype=bool)
 
     return keep
+
+
+@dataclass(frozen=True)
+class DepthOptions:
+    """What an uploaded depth image adds to a request (maskgrasp.pipeline.RequestOptions)."""
+
+    gripper_filter: Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None
+    poses: Callable[[NDArray[np.float64]], list[GraspPose]] | None
+
+
+def depth_options(
+    depth_bytes: bytes,
+    intrinsic_fields: dict[str, object],
+    image_size: tuple[int, int],
+    max_opening_m: float | None,
+    *,
+    max_pixels: int,
+    max_bytes: int,
+) -> DepthOptions:
+    """Decode and check a request's depth upload against its image (width, height) and build
+    the metric gripper filter and pose function; DepthError (a 4xx) when anything is wrong.
+
+    Without intrinsics the depth is still decoded and checked, but nothing metric follows.
+    """
+    intrinsics = CameraIntrinsics.from_fields(intrinsic_fields)
+    depth_m = decode_depth(
+        depth_bytes,
+        depth_scale=intrinsics.depth_scale if intrinsics else 0.001,
+        max_pixels=max_pixels,
+        max_bytes=max_bytes,
+    )
+    check_aligned(depth_m, *image_size)
+    if intrinsics is None:
+        return DepthOptions(None, None)
+    camera = intrinsics
+    gripper_filter = (
+        metric_gripper_filter(depth_m, camera, max_opening_m) if max_opening_m is not None else None
+    )
+    return DepthOptions(gripper_filter, lambda grasps: grasp_poses(grasps, depth_m, camera))
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from starlette.exceptions import HTTPException
 from starlette.responses import Response
 from starlette.types import Receive, Scope, Send
 
-from maskgrasp.pipeline import PromptResult
+from maskgrasp.pipeline_types import PromptResult
 from service import pose
 from service.admission import ticket_of
 from service.engine import Engine, Outcome
