@@ -5,13 +5,12 @@
 # the int8 image encoder only if it keeps the rule for quantised artifacts.
 #   scripts/ship_default_model.sh [RUN_DIR]     (default runs/maskgrasp_long, the shipped run)
 # Then scripts/shipped_figures.sh measures what docs/results.md reports of the shipped model.
-# Needs the benchmark-v1 folders of docs/data.md under data/bench_v1/.
+# Writes the benchmark folders of docs/data.md first where they are missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 run="${1:-runs/maskgrasp_long}"
-mkdir -p results docs/figures data/bench_v1/test
-ln -sfn ../test_seen data/bench_v1/test/seen
-ln -sfn ../test_unseen data/bench_v1/test/unseen
+mkdir -p results docs/figures
+scripts/benchmark_data.sh
 python -m maskgrasp.calibration --checkpoint "$run/model.pt" --data data/bench_v1/val \
   --test-data data/bench_v1/test --limit "${CALIBRATION_LIMIT:-400}" \
   --out results/calibration.json --plot docs/figures/reliability.png

@@ -7,6 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 model="${1:-models/default}"
+scripts/benchmark_data.sh
 for name in v1 v2; do
   python -m bench.shipped --model "$model" --data "data/bench_$name" --name "$name" \
     --json "results/shipped_$name.json" --markdown docs/results.md > /dev/null
