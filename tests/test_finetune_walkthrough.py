@@ -130,7 +130,8 @@ def test_import_check_evaluate_finetune_export_serve(tmp_path: Path) -> None:
         == 0
     )
     tuned = torch.load(run / "model.pt", map_location="cpu", weights_only=False)
-    shipped = read_back(DEFAULT_MODEL_DIR, verify=False)["state_dict"]
+    # What train.init_from starts from: the folder's checkpoint.pt, else its graphs read back.
+    shipped = load_weights(DEFAULT_MODEL_DIR)["state_dict"]
     assert tuned["recipe"]["data"]["path"] == str(data)
     # The frozen extractor and the BatchNorm statistics stay, the grasping module moves.
     for key in ("backbone.features.5.conv.0.0.weight", "proposal_head.neck.smooth.0.1.running_var"):
