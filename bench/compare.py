@@ -21,6 +21,12 @@ Sanity rows come with every table: a random grasp anywhere, a random grasp on th
 mask (oracle object), and the `shuffle_prompts` model with every prompt swapped for another.
 It writes results/compare.json, results/<name>.json and docs/results.md (generated: do not
 edit by hand). `--quick` takes a few prompts and a few latency runs, for tests.
+
+Accuracy does not depend on how busy the machine is, latency does: each row's scores are kept
+in `--cache-dir` (bench/accuracy_cache.py, keyed by the checkpoint's bytes, the test sets, the
+limit, the calibration and the scoring code), `--score-only NAME,...` (row names, or `sanity`)
+only scores those rows, e.g. while the next model trains, and the full run reuses every score
+whose inputs are unchanged, so on a quiet machine it mostly times the models.
 """
 
 from __future__ import annotations
@@ -29,21 +35,17 @@ import argparse
 import json
 import platform
 import sys
-import tempfile
 import time
 import tomllib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from bench import compare_report, results_sections
-from maskgrasp.timing import median_ms
+from bench.accuracy_cache import AccuracyCache
+from bench.compare_speed import THREADS, measure_model
 
-THREADS = 2
 DEFAULT_MANIFEST = Path("configs/compare.toml")
-LATENCY_TEXT_TOKENS = 12  # a typical instruction ("pick up the red mug by its handle.") + CLS/SEP
 
 
 @dataclass
@@ -84,82 +86,6 @@ def resolve(base: str, value: str) -> Path:
     if path.is_absolute() or path.exists():
         return path
     return Path(base) / path
-
-
-# ------------------------------------------------------------------ speed and size
-def measure_model(model: Any, exported: Path | None, runs: int, warmup: int) -> dict[str, Any]:
-    """Parameters, GFLOPs, eager and onnxruntime batch-1 latency of the grasp network."""
-    import torch
-    from torch.utils.flop_counter import FlopCounterMode
-
-    from maskgrasp.model.registry import count_parameters
-
-    size, text_dim = int(model.config.input_size), int(model.config.text_dim)
-    generator = torch.Generator().manual_seed(0)
-    image = torch.randn(1, 3, size, size, generator=generator)
-    tokens = torch.randn(1, LATENCY_TEXT_TOKENS, text_dim, generator=generator)
-    mask = torch.ones(1, LATENCY_TEXT_TOKENS)
-
-    def forward() -> None:
-        model.decode(model.encode_image(image), tokens, mask)
-
-    with torch.inference_mode():
-        counter = FlopCounterMode(display=False)
-        with counter:
-            forward()
-        eager = median_ms(forward, runs, warmup)
-    counts = count_parameters(model)["total"]
-    onnx = measure_onnxruntime(model, exported, image, tokens, mask, runs, warmup)
-    return {
-        "params": counts,
-        "gflops": counter.get_total_flops() / 1e9,
-        "input_size": size,
-        "latency_ms": {"eager": eager, "onnxruntime": onnx["ms"]},
-        "onnx_source": onnx["source"],
-    }
-
-
-def measure_onnxruntime(
-    model: Any, exported: Path | None, image: Any, tokens: Any, mask: Any, runs: int, warmup: int
-) -> dict[str, Any]:
-    from maskgrasp.pipeline import GraspNetwork
-    from maskgrasp.sessions import SessionSettings
-
-    with tempfile.TemporaryDirectory(prefix="compare-onnx-") as scratch:
-        if exported is not None and (exported / "grasp_decoder.onnx").is_file():
-            folder, source = exported, str(exported)
-        else:
-            folder, source = Path(scratch), "exported on the fly by bench.compare"
-            _export_grasp_graphs(model, image, tokens, mask, folder)
-        # The pipeline's own graph runner and session factory, CPU, as the service sets it.
-        network = GraspNetwork(
-            folder / "image_encoder.onnx",
-            folder / "grasp_decoder.onnx",
-            SessionSettings(intra_op_threads=THREADS, providers=("cpu",)),
-        )
-        image_array, tokens_array = image.numpy(), tokens.numpy()
-        mask_array = mask.numpy().astype(np.float32)
-
-        def run() -> None:
-            network.run(image_array, [1], tokens_array, mask_array)
-
-        return {"ms": median_ms(run, runs, warmup), "source": source}
-
-
-def _export_grasp_graphs(model: Any, image: Any, tokens: Any, mask: Any, folder: Path) -> None:
-    import torch
-
-    from export import graphs
-
-    with torch.inference_mode():
-        features = model.encode_image(image)
-        names = sorted(features)
-        keys = graphs.decoder_output_keys(model.decode(features, tokens, mask))
-    features = {name: value.clone() for name, value in features.items()}
-    graphs.export_image_encoder(model, names, image, folder / "image_encoder.onnx")
-    graphs.export_grasp_decoder(
-        model, names, keys, features, tokens, mask, folder / "grasp_decoder.onnx"
-    )
 
 
 # ------------------------------------------------------------------ accuracy
@@ -236,8 +162,15 @@ def benchmark_info(data: dict[str, Any]) -> dict[str, Any]:
 
 # ------------------------------------------------------------------ main
 def run(
-    manifest: Path, quick: bool, results_dir: Path, markdown: Path, limit: int | None
+    manifest: Path,
+    quick: bool,
+    results_dir: Path,
+    markdown: Path,
+    limit: int | None,
+    cache_dir: Path | None = None,
+    score_only: set[str] | None = None,
 ) -> dict[str, Any]:
+    """The whole comparison; with `score_only`, only those rows' accuracies (into the cache)."""
     import onnxruntime as ort
     import torch
 
@@ -249,9 +182,58 @@ def run(
     runs, warmup = (5, 2) if quick else (50, 10)
     limit = limit if limit is not None else (8 if quick else None)
     datasets = test_sets(data)
+    folders = {split: resolve(data["base"], data[split]) for split in ("seen", "unseen")}
+    cache = AccuracyCache(cache_dir) if cache_dir is not None else None
     started = time.time()
+
+    def accuracy(
+        name: str,
+        predictor: Any,
+        sets: dict[str, Any],
+        calibration: dict[str, float],
+        checkpoint: Path | None,
+    ) -> dict[str, Any]:
+        key = ""
+        if cache is not None:
+            key = cache.key(
+                name,
+                checkpoint=checkpoint,
+                test_sets=folders,
+                limit=limit,
+                calibration=calibration,
+            )
+            if (kept := cache.get(name, key)) is not None:
+                print(f"[compare] {name}: accuracy from {cache.folder}", file=sys.stderr)
+                return kept
+        scored = score(predictor, sets, calibration, limit)
+        if cache is not None:
+            cache.put(name, key, scored)
+        return scored
+
+    sanity_names = {"sanity", "random_anywhere", "random_on_target"}
+    unknown = (score_only or set()) - {entry.name for entry in entries} - sanity_names
+    if unknown:
+        raise ValueError(f"--score-only: no rows named {sorted(unknown)} in {manifest}")
     rows: list[dict[str, Any]] = []
     for entry in entries:
+        if score_only is not None:
+            if entry.name not in score_only or entry.not_trained:
+                continue
+            checkpoint_path = resolve(data["base"], entry.checkpoint)
+            exported = resolve(data["base"], entry.exported) if entry.exported else None
+            predictor = CheckpointPredictor(checkpoint_path)
+            calibration = calibration_of(exported)
+            accuracy(entry.name, predictor, datasets, calibration, checkpoint_path)
+            if entry.shuffle_prompts:
+                shuffled = {name: ShuffledPrompts(dataset) for name, dataset in datasets.items()}
+                accuracy(
+                    f"{entry.name}_shuffled_prompts",
+                    predictor,
+                    shuffled,
+                    calibration,
+                    checkpoint_path,
+                )
+            continue
         if entry.not_trained:
             from maskgrasp.model.registry import build_model
 
@@ -279,7 +261,7 @@ def run(
             "training": training_budget(checkpoint),
             "calibration": calibration,
             **measure_model(predictor.model, exported, runs, warmup),
-            "accuracy": score(predictor, datasets, calibration, limit),
+            "accuracy": accuracy(entry.name, predictor, datasets, calibration, checkpoint_path),
         }
         rows.append(row)
         if entry.shuffle_prompts:
@@ -289,7 +271,13 @@ def run(
                     "name": f"{entry.name}_shuffled_prompts",
                     "label": f"{entry.label}, shuffled prompts",
                     "group": "sanity",
-                    "accuracy": score(predictor, shuffled, calibration, limit),
+                    "accuracy": accuracy(
+                        f"{entry.name}_shuffled_prompts",
+                        predictor,
+                        shuffled,
+                        calibration,
+                        checkpoint_path,
+                    ),
                 }
             )
     for name, label, sanity_predictor in (
@@ -300,8 +288,12 @@ def run(
             RandomGraspOnTarget(seed=0),
         ),
     ):
-        accuracy = score(sanity_predictor, datasets, {"presence_threshold": 0.5}, limit)
-        rows.append({"name": name, "label": label, "group": "sanity", "accuracy": accuracy})
+        if score_only is not None and not {name, "sanity"} & score_only:
+            continue
+        sanity = accuracy(name, sanity_predictor, datasets, {"presence_threshold": 0.5}, None)
+        rows.append({"name": name, "label": label, "group": "sanity", "accuracy": sanity})
+    if score_only is not None:
+        return {"seconds": time.time() - started, "scored": sorted(score_only)}
 
     results = {
         "generated_by": "python -m bench.compare"
@@ -347,8 +339,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--readme", type=Path, help="also rewrite this file's Table 1 block (README.md)"
     )
+    parser.add_argument(
+        "--cache-dir",
+        type=Path,
+        default=Path("runs/compare_cache"),
+        help="where rows' accuracies are kept and reused (bench/accuracy_cache.py)",
+    )
+    parser.add_argument(
+        "--score-only",
+        help="comma-separated row names (or `sanity`): only score these, into the cache",
+    )
     args = parser.parse_args(argv)
-    results = run(args.manifest, args.quick, args.results_dir, args.markdown, args.limit)
+    only = set(args.score_only.split(",")) if args.score_only else None
+    results = run(
+        args.manifest,
+        args.quick,
+        args.results_dir,
+        args.markdown,
+        args.limit,
+        args.cache_dir,
+        only,
+    )
+    if only is not None:
+        print(json.dumps({"scored": results["scored"], "cache": str(args.cache_dir)}))
+        return 0
     if args.readme and not compare_report.update_readme(args.readme, results):
         print(f"{args.readme} has no {compare_report.README_BEGIN} block", file=sys.stderr)
         return 1

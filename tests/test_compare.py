@@ -102,7 +102,7 @@ def test_quick_comparison_writes_results_and_markdown(workspace: Path) -> None:
             str(workspace / "compare.toml"),
         ]
         + ["--results-dir", str(results_dir), "--markdown", str(markdown)]
-        + ["--readme", str(readme)],
+        + ["--readme", str(readme), "--cache-dir", str(workspace / "quick_cache")],
         cwd=REPO_ROOT,
         capture_output=True,
         text=True,
@@ -173,6 +173,46 @@ def test_quick_comparison_writes_results_and_markdown(workspace: Path) -> None:
     assert "0.479 ⚠" in text  # MaskGrasp + CLIP: printed H 0.45, 2SU/(S+U) = 0.479
     assert "oracle object" in text and "shuffled prompts" in text
     assert "[" in text.split("## Table 1 on our benchmark")[1].split("\n")[4]  # intervals shown
+
+
+def test_scores_are_kept_and_reused_only_while_their_inputs_are_unchanged(
+    workspace: Path,
+) -> None:
+    """`--score-only` scores into the cache; the full run takes a cached score (here marked, to
+    tell it from a fresh one) while the checkpoint is the same and rescores a changed one."""
+    from bench import compare
+
+    manifest, cache = workspace / "compare.toml", workspace / "cache"
+    results_dir, markdown = workspace / "cached_results", workspace / "cached.md"
+    with pytest.raises(ValueError, match="no rows named"):
+        compare.run(manifest, True, results_dir, markdown, None, cache, {"gr_convnet"})
+    compare.run(manifest, True, results_dir, markdown, None, cache, {"ggcnn_text", "sanity"})
+    assert sorted(path.name for path in cache.iterdir()) == [
+        "ggcnn_text.json",
+        "random_anywhere.json",
+        "random_on_target.json",
+    ]
+    assert not results_dir.exists()  # scores only: no table, no results
+    entry = json.loads((cache / "ggcnn_text.json").read_text())
+    assert entry["accuracy"]["seen"]["n"] > 0
+    entry["accuracy"]["marked"] = True
+    (cache / "ggcnn_text.json").write_text(json.dumps(entry))
+
+    def ggcnn_accuracy() -> dict:
+        results = compare.run(manifest, True, results_dir, markdown, None, cache, None)
+        [row] = [row for row in results["models"] if row["name"] == "ggcnn_text"]
+        return row["accuracy"]
+
+    assert ggcnn_accuracy().get("marked") is True  # reused: same checkpoint, sets, limit
+    original = (workspace / "ggcnn.pt").read_bytes()
+    try:
+        torch.manual_seed(1)
+        changed = build_model("ggcnn_text", {"input_size": 128}).eval()
+        saved = torch.load(workspace / "ggcnn.pt", map_location="cpu", weights_only=False)
+        torch.save({**saved, "state_dict": changed.state_dict()}, workspace / "ggcnn.pt")
+        assert "marked" not in ggcnn_accuracy()  # a new checkpoint is scored afresh
+    finally:
+        (workspace / "ggcnn.pt").write_bytes(original)
 
 
 def row_config(workspace: Path, name: str) -> dict:
