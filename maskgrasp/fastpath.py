@@ -181,17 +181,19 @@ def trunk_dtype(precision: str) -> torch.dtype | None:
 def numerics(core: Any, precision: str, device: torch.device) -> Iterator[None]:
     """The grasp stage's training numerics.
 
-    bf16 runs only the proposal head's convolutional trunk under autocast (oneDNN uses AMX
-    here; ProposalHead.trunk_dtype): with the whole forward in bf16, 200-step runs ended 7-10%
-    above fp32's loss, the dense predictions, rectangles and scores needing more than bf16's
-    8 bits. On CPU the plain ("math") attention kernel trains these short sequences (M = 64
-    proposals, a few text tokens) ~13% faster per step than the flash kernel's backward.
+    bf16 runs only the convolutional trunk under autocast (oneDNN uses AMX here;
+    ProposalHead.trunk_dtype, and DenseMapModel.trunk_dtype for the baselines): for MaskGrasp
+    with the whole forward in bf16, 200-step runs ended 7-10% above fp32's loss, the dense
+    predictions, rectangles and scores needing more than bf16's 8 bits. On CPU the plain
+    ("math") attention kernel trains these short sequences (M = 64 proposals, a few text
+    tokens) ~13% faster per step than the flash kernel's backward.
     """
-    head = getattr(core, "proposal_head", None)
+    # MaskGrasp's trunk is its proposal head's; a dense baseline's is the model's own.
+    owner = getattr(core, "proposal_head", core)
     with contextlib.ExitStack() as stack:
-        if head is not None:
-            head.trunk_dtype = trunk_dtype(precision)
-            stack.callback(setattr, head, "trunk_dtype", None)
+        if hasattr(owner, "trunk_dtype"):
+            owner.trunk_dtype = trunk_dtype(precision)
+            stack.callback(setattr, owner, "trunk_dtype", None)
         if device.type == "cpu":
             stack.enter_context(sdpa_kernel(SDPBackend.MATH))
         yield

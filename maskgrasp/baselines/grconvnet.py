@@ -105,17 +105,20 @@ class GRConvNetText(DenseGraspLossMixin, DenseMapModel, nn.Module):
         self.peaks = PeakDecoder(config)
 
     def encode_image(self, image: Tensor) -> dict[str, Tensor]:
-        return {"bottleneck": self.encoder(image)}  # [B,4C,S/4,S/4]
+        with self.trunk_numerics(image):
+            return {"bottleneck": self.encoder(image)}  # [B,4C,S/4,S/4]
 
     def decode_maps(
         self, image_features: dict[str, Tensor], text_tokens: Tensor, text_mask: Tensor
     ) -> dict[str, Tensor]:
         """Dense maps and presence; `decode` adds the rectangles, training uses the maps."""
         sentence = pool_text(text_tokens, text_mask)  # [B,D]
-        fused = self.film(image_features["bottleneck"], sentence)
-        features = self.residual_blocks(fused)
-        maps = self.heads(self.decoder(features), self.config.input_size)
-        maps["pred_presence"] = self.presence(features, sentence)
+        bottleneck = image_features["bottleneck"]
+        with self.trunk_numerics(bottleneck):
+            features = self.residual_blocks(self.film(bottleneck, sentence))
+            decoded = self.decoder(features)
+        maps = self.heads(decoded.float(), self.config.input_size)
+        maps["pred_presence"] = self.presence(features.float(), sentence)
         return maps
 
 
