@@ -20,7 +20,6 @@ proposals' top-k stay fp32).
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import shutil
 import sys
@@ -41,7 +40,7 @@ from onnxruntime.quantization import (
     quantize_static,
 )
 
-from maskgrasp.card import ModelCard
+from maskgrasp.card import ModelCard, sha256_of
 from maskgrasp.imageio import read_image
 from maskgrasp.preprocess import model_input
 
@@ -164,10 +163,6 @@ def quantize_encoder(
         )
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def install_encoder(folder: Path, int8_graph: Path, record: dict[str, Any]) -> dict[str, Any]:
     """Put an int8 encoder into a model folder and make the card name it; returns the card."""
     card_path = folder / "card.json"
@@ -177,7 +172,7 @@ def install_encoder(folder: Path, int8_graph: Path, record: dict[str, Any]) -> d
         shutil.copyfile(int8_graph, target)
     card.setdefault("graphs", {})["image_encoder"] = INT8_FILE
     card.setdefault("files", {})[INT8_FILE] = {
-        "sha256": _sha256(target),
+        "sha256": sha256_of(target),
         "bytes": target.stat().st_size,
     }
     card["image_encoder"] = record

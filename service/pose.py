@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from maskgrasp.geometry import as_grasps, within_gripper_limits
+from maskgrasp.pipeline_types import GripperFilter
 from service.depth import DepthError, check_aligned, decode_depth
 
 # The part of the rectangle whose depth is trusted: the fingers' ends touch the background and
@@ -275,7 +276,7 @@ def metric_gripper_filter(
     intrinsics: CameraIntrinsics,
     max_opening_m: float | None = None,
     min_jaw_m: float | None = None,
-) -> Callable[[NDArray[np.float64]], NDArray[np.bool_]]:
+) -> GripperFilter:
     """A `gripper_filter` request option (maskgrasp.pipeline): keep grasps (M, 5) it can execute.
 
     Runs on every candidate before NMS and top-k, so a request still gets top_k executable
@@ -297,7 +298,7 @@ def metric_gripper_filter(
 class DepthOptions:
     """What an uploaded depth image adds to a request (maskgrasp.pipeline.RequestOptions)."""
 
-    gripper_filter: Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None
+    gripper_filter: GripperFilter | None
     poses: Callable[[NDArray[np.float64]], list[GraspPose]] | None
 
 
