@@ -29,6 +29,7 @@ from torch.nn.attention import SDPBackend, sdpa_kernel
 from maskgrasp.data.augment import CameraSimulation
 from maskgrasp.data.items import Augmentation
 from maskgrasp.data.pool import ViewPool, ViewSource, feature_key
+from maskgrasp.data.novel_names import NovelNames
 from maskgrasp.data.pool_batches import PoolDataset, collate_pool, split_frozen
 from maskgrasp.data.pool_images import RenderedViews, collate_pool_images
 from maskgrasp.data.scene import generator_version
@@ -152,7 +153,8 @@ def make_pool_loader(
     pool: ViewSource, recipe: dict[str, Any], batch_size: int, step: int, rank: int, world: int
 ) -> Iterator[dict[str, Any]]:
     """The pool's samples in StepSampler order; from RenderedViews the same ones, as images."""
-    dataset = PoolDataset(pool, int(recipe["data"]["seed"]))
+    seed, renamed = int(recipe["data"]["seed"]), int(recipe["data"]["novel_names"])
+    dataset = PoolDataset(pool, seed, NovelNames(renamed, seed) if renamed else None)
     sampler = StepSampler(
         len(dataset), batch_size, int(recipe["data"]["seed"]), rank, world, step, encode_epoch=True
     )

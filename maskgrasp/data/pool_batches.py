@@ -13,6 +13,7 @@ import torch
 from torch.utils.data import Dataset
 
 from maskgrasp.data.items import pad_ragged
+from maskgrasp.data.novel_names import NovelNames
 from maskgrasp.data.pool import ViewSource
 from maskgrasp.data.views import BACKGROUND, prompt_targets, prompt_text
 from maskgrasp.model.maskgrasp import FrozenFeatures
@@ -22,11 +23,12 @@ class PoolDataset(Dataset):
     """Training samples of a built pool: item `epoch * V + view` is one prompt of that view.
 
     The prompt is drawn from (seed, epoch, view), so a resumed run or another rank draws the
-    same one; items carry the cached frozen features instead of an image.
+    same one; items carry the cached frozen features instead of an image. With `novel`, the
+    prompts that name its categories say a novel word instead (maskgrasp.data.novel_names).
     """
 
-    def __init__(self, pool: ViewSource, seed: int):
-        self.pool, self.seed = pool, seed
+    def __init__(self, pool: ViewSource, seed: int, novel: NovelNames | None = None):
+        self.pool, self.seed, self.novel = pool, seed, novel
         self.meta = pool.feature_meta()
 
     def __len__(self) -> int:
@@ -43,10 +45,13 @@ class PoolDataset(Dataset):
         prompt = prompts[int(rng.integers(len(prompts)))]
         read = self.pool.read_view(view, self.meta)
         target, every = prompt_targets(read.grasps, prompt)
+        text = prompt_text(prompt, read.flipped)
+        if self.novel is not None:
+            text = self.novel.rename(text, rng)
         return {
             "frozen": torch.from_numpy(read.features),
             "gt_instance_ids": torch.from_numpy(read.instance_ids),
-            "prompt": prompt_text(prompt, read.flipped),
+            "prompt": text,
             "gt_present": prompt.object_index is not None,
             "gt_grasps": torch.from_numpy(np.ascontiguousarray(target)),
             "gt_all_grasps": torch.from_numpy(np.ascontiguousarray(every)),
