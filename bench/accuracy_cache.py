@@ -26,7 +26,9 @@ from typing import Any
 from maskgrasp.card import sha256_of
 
 REPO = Path(__file__).resolve().parents[1]
-# The code a score comes from: a change to any of these makes every cached score stale.
+# The code a score comes from: a change to any of these makes every cached score stale. Of
+# bench/compare.py only its scoring functions count (AccuracyCache's `scoring_source`), so
+# editing its tables or timing keeps the scores.
 SCORING_CODE = (
     "maskgrasp/evaluate.py",
     "maskgrasp/metrics.py",
@@ -34,21 +36,21 @@ SCORING_CODE = (
     "maskgrasp/predictors.py",
     "maskgrasp/data/items.py",
     "maskgrasp/baselines/sanity.py",
-    "bench/compare.py",
 )
 
 
-def code_digest() -> str:
+def code_digest(scoring_source: str = "") -> str:
     digest = hashlib.sha256()
     for name in SCORING_CODE:
         digest.update(name.encode() + b"\0" + (REPO / name).read_bytes())
+    digest.update(b"\0" + scoring_source.encode())
     return digest.hexdigest()
 
 
 class AccuracyCache:
-    def __init__(self, folder: Path) -> None:
+    def __init__(self, folder: Path, scoring_source: str = "") -> None:
         self.folder = folder
-        self._code = code_digest()
+        self._code = code_digest(scoring_source)
 
     def key(
         self,

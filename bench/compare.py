@@ -32,6 +32,7 @@ whose inputs are unchanged, so on a quiet machine it mostly times the models.
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import platform
 import sys
@@ -60,6 +61,18 @@ class Entry:
     # Why a model has no trained checkpoint (e.g. out of CPU budget): it is then measured for
     # size and speed with fresh weights and its accuracy cells say this instead of a number.
     not_trained: str = ""
+
+
+@dataclass
+class Scored:
+    """One trained row, scored: what its timing and its table row need."""
+
+    checkpoint: Path
+    exported: Path | None
+    predictor: Any
+    calibration: dict[str, float]
+    accuracy: dict[str, Any]
+    shuffled: dict[str, Any] | None = None
 
 
 def load_manifest(path: Path) -> tuple[dict[str, Any], list[Entry]]:
@@ -183,7 +196,8 @@ def run(
     limit = limit if limit is not None else (8 if quick else None)
     datasets = test_sets(data)
     folders = {split: resolve(data["base"], data[split]) for split in ("seen", "unseen")}
-    cache = AccuracyCache(cache_dir) if cache_dir is not None else None
+    scoring = "".join(inspect.getsource(code) for code in (test_sets, score, calibration_of))
+    cache = AccuracyCache(cache_dir, scoring) if cache_dir is not None else None
     started = time.time()
 
     def accuracy(
@@ -210,6 +224,27 @@ def run(
             cache.put(name, key, scored)
         return scored
 
+    def score_entry(entry: Entry) -> Scored:
+        """A trained row's predictor and accuracy (and its shuffled-prompts sanity row's)."""
+        checkpoint_path = resolve(data["base"], entry.checkpoint)
+        exported = resolve(data["base"], entry.exported) if entry.exported else None
+        print(f"[compare] {entry.name}: {checkpoint_path}", file=sys.stderr)
+        predictor = CheckpointPredictor(checkpoint_path)
+        calibration = calibration_of(exported)
+        scored = Scored(
+            checkpoint_path,
+            exported,
+            predictor,
+            calibration,
+            accuracy(entry.name, predictor, datasets, calibration, checkpoint_path),
+        )
+        if entry.shuffle_prompts:
+            shuffled = {name: ShuffledPrompts(dataset) for name, dataset in datasets.items()}
+            scored.shuffled = accuracy(
+                f"{entry.name}_shuffled_prompts", predictor, shuffled, calibration, checkpoint_path
+            )
+        return scored
+
     sanity_names = {"sanity", "random_anywhere", "random_on_target"}
     unknown = (score_only or set()) - {entry.name for entry in entries} - sanity_names
     if unknown:
@@ -217,22 +252,8 @@ def run(
     rows: list[dict[str, Any]] = []
     for entry in entries:
         if score_only is not None:
-            if entry.name not in score_only or entry.not_trained:
-                continue
-            checkpoint_path = resolve(data["base"], entry.checkpoint)
-            exported = resolve(data["base"], entry.exported) if entry.exported else None
-            predictor = CheckpointPredictor(checkpoint_path)
-            calibration = calibration_of(exported)
-            accuracy(entry.name, predictor, datasets, calibration, checkpoint_path)
-            if entry.shuffle_prompts:
-                shuffled = {name: ShuffledPrompts(dataset) for name, dataset in datasets.items()}
-                accuracy(
-                    f"{entry.name}_shuffled_prompts",
-                    predictor,
-                    shuffled,
-                    calibration,
-                    checkpoint_path,
-                )
+            if entry.name in score_only and not entry.not_trained:
+                score_entry(entry)
             continue
         if entry.not_trained:
             from maskgrasp.model.registry import build_model
@@ -249,35 +270,25 @@ def run(
                 }
             )
             continue
-        checkpoint_path = resolve(data["base"], entry.checkpoint)
-        exported = resolve(data["base"], entry.exported) if entry.exported else None
-        print(f"[compare] {entry.name}: {checkpoint_path}", file=sys.stderr)
-        predictor = CheckpointPredictor(checkpoint_path)
-        checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
-        calibration = calibration_of(exported)
-        row = {
-            **asdict(entry),
-            "model_name": checkpoint["model_name"],
-            "training": training_budget(checkpoint),
-            "calibration": calibration,
-            **measure_model(predictor.model, exported, runs, warmup),
-            "accuracy": accuracy(entry.name, predictor, datasets, calibration, checkpoint_path),
-        }
-        rows.append(row)
-        if entry.shuffle_prompts:
-            shuffled = {name: ShuffledPrompts(dataset) for name, dataset in datasets.items()}
+        scored = score_entry(entry)
+        checkpoint = torch.load(scored.checkpoint, map_location="cpu", weights_only=False)
+        rows.append(
+            {
+                **asdict(entry),
+                "model_name": checkpoint["model_name"],
+                "training": training_budget(checkpoint),
+                "calibration": scored.calibration,
+                **measure_model(scored.predictor.model, scored.exported, runs, warmup),
+                "accuracy": scored.accuracy,
+            }
+        )
+        if scored.shuffled is not None:
             rows.append(
                 {
                     "name": f"{entry.name}_shuffled_prompts",
                     "label": f"{entry.label}, shuffled prompts",
                     "group": "sanity",
-                    "accuracy": accuracy(
-                        f"{entry.name}_shuffled_prompts",
-                        predictor,
-                        shuffled,
-                        calibration,
-                        checkpoint_path,
-                    ),
+                    "accuracy": scored.shuffled,
                 }
             )
     for name, label, sanity_predictor in (
