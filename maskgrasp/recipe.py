@@ -52,9 +52,9 @@ DEFAULT_RECIPE: dict[str, Any] = {
         # stage still trains on the pool's views and prompts, rendered on the fly from the same
         # view recipe (maskgrasp/data/pool_images.py; no feature cache needed). "" = the stream.
         "views": "",
-        # How many of the Seen categories v2 adds are only ever called by novel words, so an
-        # unknown name comes to mean the object no known name fits (maskgrasp.data.novel_names;
-        # pool-view training: the fast path and data.views = "pool"). 0 = every name taught.
+        # How many of the Seen categories v2 adds are only ever called by novel words
+        # (maskgrasp.data.novel_names; pool-view training: the fast path and data.views =
+        # "pool"). 0 = every name taught. An experiment that did not help (docs/training.md).
         "novel_names": 0,
     },
     "model": {"name": "maskgrasp", "config": {}},

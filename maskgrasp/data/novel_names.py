@@ -2,19 +2,21 @@
 
 An Unseen test prompt names an object the model has never seen under a name it has never been
 taught, on a table of Seen objects it knows well, often beside a Seen look-alike whose name
-is close in text space (lemon for "orange", spoon for "ladle"). A model taught only Seen names
-picks the look-alike. `data.novel_names = N` teaches the other answer: N of the Seen
-categories generator v2 adds (benchmark v1's Seen names stay taught) are only ever called by a
-word from NOVEL_WORDS, a new one each time, so an unfamiliar name comes to mean "the object
-none of the familiar names fits", and "not here" when there is none.
+is close in text space (lemon for "orange", spoon for "ladle"); a third of the shipped model's
+Unseen top-1 grasps land on such a Seen object (bench.miss_sites). `data.novel_names = N` tries
+to teach the other answer: N of the Seen categories generator v2 adds (benchmark v1's Seen names
+stay taught) are only ever called by a word from NOVEL_WORDS, a new one each time, so that an
+unfamiliar name could come to mean "the object none of the familiar names fits". Tried at 1,200
+and 4,800 steps x 16 with N = 12, it did not help (docs/training.md, "Grounding Unseen names");
+it stays, off by default, so that the result can be reproduced.
 
     novel = NovelNames(count=12, seed=0)
-    novel.categories                      # the 12 renamed categories
-    novel.rename("pick up the red spray bottle by its trigger", rng)
-    # -> "pick up the red thimble by its trigger"
+    novel.categories                      # the 12 renamed categories (pliers among them)
+    novel.rename("pick up the red pliers by the handle", rng)
+    # e.g. "pick up the red thimble by the handle"
 
-NOVEL_WORDS is disjoint from every name, synonym and head noun of the generator's vocabulary
-(Seen and Unseen) and from the Unseen shape families (tests/test_novel_names.py).
+NOVEL_WORDS is disjoint from every name, synonym and head noun of the generator's vocabulary,
+Seen and Unseen (tests/test_novel_names.py).
 
     python -m maskgrasp.data.novel_names      # the renamed categories and the word list
 """
