@@ -28,8 +28,8 @@ from torch.nn.attention import SDPBackend, sdpa_kernel
 
 from maskgrasp.data.augment import CameraSimulation
 from maskgrasp.data.items import Augmentation
-from maskgrasp.data.pool import ViewPool, ViewSource, feature_key
 from maskgrasp.data.novel_names import NovelNames
+from maskgrasp.data.pool import ViewPool, ViewSource, feature_key
 from maskgrasp.data.pool_batches import PoolDataset, collate_pool, split_frozen
 from maskgrasp.data.pool_images import RenderedViews, collate_pool_images
 from maskgrasp.data.scene import generator_version
