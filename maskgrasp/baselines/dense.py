@@ -22,7 +22,6 @@ synthetic quality map.
 
 from __future__ import annotations
 
-import contextlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -153,13 +152,8 @@ class DenseMapModel:
     # maskgrasp.fastpath.numerics): AMX makes GR-ConvNet's full-resolution convolutions ~3x
     # faster on this CPU. The map heads and the presence head stay fp32, as MaskGrasp's dense
     # predictions do. None (inference, export) = plain fp32.
+    # (maskgrasp.model.proposal_head.trunk_autocast applies it.)
     trunk_dtype: torch.dtype | None = None
-
-    def trunk_numerics(self, reference: Tensor) -> contextlib.AbstractContextManager[object]:
-        """Autocast to `trunk_dtype` around the trunk; a no-op when it is None."""
-        if self.trunk_dtype is None:
-            return contextlib.nullcontext()
-        return torch.autocast(reference.device.type, dtype=self.trunk_dtype)
 
     encode_image: Callable[[Tensor], dict[str, Tensor]]
     decode_maps: Callable[[dict[str, Tensor], Tensor, Tensor], dict[str, Tensor]]

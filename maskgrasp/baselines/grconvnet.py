@@ -31,6 +31,7 @@ from maskgrasp.baselines.dense import (
     print_demo,
 )
 from maskgrasp.baselines.losses import DenseGraspLossMixin
+from maskgrasp.model.proposal_head import trunk_autocast
 
 
 @dataclass
@@ -105,7 +106,7 @@ class GRConvNetText(DenseGraspLossMixin, DenseMapModel, nn.Module):
         self.peaks = PeakDecoder(config)
 
     def encode_image(self, image: Tensor) -> dict[str, Tensor]:
-        with self.trunk_numerics(image):
+        with trunk_autocast(self.trunk_dtype, image):
             return {"bottleneck": self.encoder(image)}  # [B,4C,S/4,S/4]
 
     def decode_maps(
@@ -114,7 +115,7 @@ class GRConvNetText(DenseGraspLossMixin, DenseMapModel, nn.Module):
         """Dense maps and presence; `decode` adds the rectangles, training uses the maps."""
         sentence = pool_text(text_tokens, text_mask)  # [B,D]
         bottleneck = image_features["bottleneck"]
-        with self.trunk_numerics(bottleneck):
+        with trunk_autocast(self.trunk_dtype, bottleneck):
             features = self.residual_blocks(self.film(bottleneck, sentence))
             decoded = self.decoder(features)
         maps = self.heads(decoded.float(), self.config.input_size)

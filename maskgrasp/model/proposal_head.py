@@ -15,6 +15,8 @@ counter-clockwise as displayed.
 
 from __future__ import annotations
 
+import contextlib
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -64,6 +66,15 @@ class FeaturePyramidNeck(nn.Module):
         return self.smooth(p8)  # [B,C,S/8,S/8]
 
 
+def trunk_autocast(
+    dtype: torch.dtype | None, reference: torch.Tensor
+) -> contextlib.AbstractContextManager[object]:
+    """Autocast to `dtype` around a convolutional trunk (a `trunk_dtype`); None = plain fp32."""
+    if dtype is None:
+        return contextlib.nullcontext()
+    return torch.autocast(reference.device.type, dtype=dtype)
+
+
 class ProposalHead(nn.Module):
     # Training's fast path may run the convolutional trunk (neck and stride-4 block) in bf16
     # (`train.precision`): AMX makes those convolutions ~2x faster on this CPU. The dense
@@ -100,11 +111,9 @@ class ProposalHead(nn.Module):
 
     def forward(self, taps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Taps -> (features [B,Cf,Hf,Wf] the grasp regions are sampled from, dense [B,7,Hf,Wf])."""
-        if self.trunk_dtype is None:
+        with trunk_autocast(self.trunk_dtype, taps[0]):
             features = self.trunk(taps)
-        else:
-            with torch.autocast(taps[0].device.type, dtype=self.trunk_dtype):
-                features = self.trunk(taps).float()
+        features = features.float()
         return features, self.predict(features)
 
     def trunk(self, taps: list[torch.Tensor]) -> torch.Tensor:
