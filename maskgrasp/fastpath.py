@@ -155,9 +155,7 @@ def make_pool_loader(
     """The pool's samples in StepSampler order; from RenderedViews the same ones, as images."""
     seed, renamed = int(recipe["data"]["seed"]), int(recipe["data"]["novel_names"])
     dataset = PoolDataset(pool, seed, NovelNames(renamed, seed) if renamed else None)
-    sampler = StepSampler(
-        len(dataset), batch_size, int(recipe["data"]["seed"]), rank, world, step, encode_epoch=True
-    )
+    sampler = StepSampler(len(dataset), batch_size, seed, rank, world, step, encode_epoch=True)
     collate = collate_pool_images if isinstance(pool, RenderedViews) else collate_pool
     return step_loader(dataset, sampler, batch_size, int(recipe["data"]["workers"]), collate)
 
