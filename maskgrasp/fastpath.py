@@ -78,11 +78,15 @@ class CachedForward(nn.Module):
         self.shapes, self.channels_last = shapes, channels_last
 
     def forward(
-        self, frozen: torch.Tensor, text_tokens: torch.Tensor, text_mask: torch.Tensor
+        self,
+        frozen: torch.Tensor,
+        text_tokens: torch.Tensor,
+        text_mask: torch.Tensor,
+        other_prompts: int = 0,
     ) -> dict[str, torch.Tensor]:
         features = split_frozen(frozen, self.shapes, self.channels_last)
         result: dict[str, torch.Tensor] = self.model.forward_frozen(
-            features, text_tokens, text_mask
+            features, text_tokens, text_mask, other_prompts
         )
         return result
 

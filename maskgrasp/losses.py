@@ -23,6 +23,7 @@ import math
 import torch
 import torch.nn.functional as F
 
+from maskgrasp.losses_names import name_contrast_loss
 from maskgrasp.model.proposal_head import (
     COS_2T,
     GRASPABILITY,
@@ -189,6 +190,36 @@ def match_proposals(
     return hits.any(-1), distance.argmin(-1)
 
 
+def listwise_shares(
+    target: torch.Tensor,
+    pred_rects: torch.Tensor,
+    gt_grasps: torch.Tensor,
+    gt_grasps_valid: torch.Tensor | None,
+    centre_focus: float,
+) -> torch.Tensor:
+    """[B,M] weights summing to 1 over each row's positives (`target` [B,M] 0/1).
+
+    Even shares make every positive an equally right top-1, so the scorer learns near-ties
+    among them and a resampled frame flips its answer. With `centre_focus` > 0 a positive
+    weighs exp(-f·r²): r = the distance of its centre from the mean centre of the target's
+    valid grasps, over their RMS spread (+ 2 px), a place a rescaled frame maps onto itself.
+    """
+    weights = target
+    if centre_focus > 0 and gt_grasps_valid is not None and gt_grasps.shape[1] > 0:
+        valid = gt_grasps_valid.to(target.dtype)  # [B,G]
+        count = valid.sum(1).clamp(min=1.0)  # [B]
+        centre = (gt_grasps[..., :2] * valid[..., None]).sum(1) / count[:, None]  # [B,2]
+        spread_sq = ((gt_grasps[..., :2] - centre[:, None]) ** 2).sum(-1)  # [B,G]
+        spread = ((spread_sq * valid).sum(1) / count).sqrt() + 2.0  # [B]
+        offset = pred_rects[..., :2].detach() - centre[:, None]  # [B,M,2]
+        radius_sq = (offset**2).sum(-1) / spread[:, None] ** 2  # [B,M]
+        # In log space, so a row whose positives all lie far out keeps finite shares.
+        log_weights = (-centre_focus * radius_sq).masked_fill(target <= 0, float("-inf"))
+        shares = torch.softmax(log_weights, dim=1)
+        return torch.nan_to_num(shares, nan=0.0)  # rows without positives: all zero
+    return weights / weights.sum(1, keepdim=True).clamp(min=1e-12)
+
+
 def grasp_loss(
     pred_scores: torch.Tensor,
     pred_rects: torch.Tensor,
@@ -199,14 +230,22 @@ def grasp_loss(
     size_reference: float,
     beta: float = 1.4,
     listwise_weight: float = 1.0,
+    gt_grasps_valid: torch.Tensor | None = None,
+    centre_focus: float = 0.0,
 ) -> dict[str, torch.Tensor]:
-    """L_grasp = CE(graspable | ungraspable) + β·smoothL1(positives), plus a listwise top-1 term."""
+    """L_grasp = CE(graspable | ungraspable) + β·smoothL1(positives), plus a listwise top-1 term.
+
+    The listwise term spreads the top-1's probability mass over the positives: evenly, or with
+    `centre_focus` f > 0 in proportion to exp(-f·r²), r the positive's distance from the centre
+    of the target's grasps in units of their spread (`listwise_shares`).
+    """
     target = positive.to(pred_scores.dtype)
     classification = F.binary_cross_entropy_with_logits(pred_scores, target)
     has_positive = positive.any(1)  # [B]
     if has_positive.any():
         log_softmax = torch.log_softmax(pred_scores[has_positive], dim=1)  # [P,M]
-        share = target[has_positive] / target[has_positive].sum(1, keepdim=True)
+        shares = listwise_shares(target, pred_rects, gt_grasps, gt_grasps_valid, centre_focus)
+        share = shares[has_positive]
         listwise = -(share * log_softmax).sum(1).mean()
     else:
         listwise = pred_scores.sum() * 0.0
@@ -308,6 +347,9 @@ LOSS_DEFAULTS = {
     "proposal_weight": 1.0,
     "presence_weight": 0.5,
     "listwise_weight": 1.0,
+    "listwise_centre_focus": 0.0,  # 0: even shares over the positives (listwise_shares)
+    "name_contrast_weight": 0.0,  # maskgrasp.losses_names; needs name_contrast_prompts > 0
+    "name_contrast_prompts": 0,  # R other batch prompts scored per row (the model's 2nd decode)
 }
 
 
@@ -340,6 +382,8 @@ def maskgrasp_losses(
         size_reference,
         beta=float(w["beta"]),
         listwise_weight=float(w["listwise_weight"]),
+        gt_grasps_valid=gt_valid,
+        centre_focus=float(w["listwise_centre_focus"]),
     )
     presence = presence_loss(outputs["pred_presence"], batch["gt_present"])
     total = (
@@ -347,6 +391,15 @@ def maskgrasp_losses(
         + float(w["proposal_weight"]) * proposals["loss"]
         + float(w["presence_weight"]) * presence
     )
+    extra: dict[str, torch.Tensor] = {}
+    if "pred_scores_other_prompts" in outputs and float(w["name_contrast_weight"]) > 0:
+        extra["name_contrast"] = name_contrast_loss(
+            outputs["pred_scores"],
+            outputs["pred_scores_other_prompts"],
+            positive,
+            outputs["other_prompt_similarity"],
+        )
+        total = total + float(w["name_contrast_weight"]) * extra["name_contrast"]
     result = {
         "grasp": grasp["loss"],
         "grasp_classification": grasp["classification"],
@@ -357,6 +410,7 @@ def maskgrasp_losses(
         "presence": presence,
         "positive_fraction": positive.any(1).float().sum()
         / batch["gt_present"].float().sum().clamp(min=1.0),
+        **extra,
     }
     correspondence_weight = float(w["correspondence_weight"])
     if "z_seg" in outputs and correspondence_weight > 0:

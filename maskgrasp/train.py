@@ -201,6 +201,7 @@ def run_stage(
     log_path = out_dir / "metrics.jsonl"
     progress = tqdm(total=total, initial=step, desc=stage, disable=rank != 0, dynamic_ncols=True)
     window: dict[str, list[float]] = {}
+    other_prompts = int(recipe["loss"].get("name_contrast_prompts", 0))
     started = window_started = time.perf_counter()
     first_step = window_first = step
     while step < total:
@@ -218,11 +219,14 @@ def run_stage(
             )
         else:
             tokens, mask = text.encode(batch["prompt"])
+            # Only MaskGrasp's forward takes it (maskgrasp.losses_names); 0 leaves it out.
+            contrast = {"other_prompts": other_prompts} if other_prompts else {}
             with numerics(core, precision, device):
                 outputs = trained(
                     batch["frozen" if pool is not None else "image"],
                     tokens.to(device),
                     mask.to(device),
+                    **contrast,
                 )
             if hasattr(core, "compute_losses"):
                 losses = core.compute_losses(outputs, batch)

@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -190,3 +191,15 @@ def test_a_bf16_trunk_ends_a_short_run_within_two_percent_of_fp32(tmp_path: Path
 
     fp32, bf16 = final_loss("fp32"), final_loss("bf16")
     assert abs(bf16 - fp32) <= 0.02 * fp32, (fp32, bf16)
+
+
+def test_a_fast_path_run_trains_with_the_name_contrast_term(tmp_path: Path) -> None:
+    # batch 2: each row is contrasted with the other row's prompt (maskgrasp.losses_names).
+    contrast = ["loss.name_contrast_weight=0.5", "loss.name_contrast_prompts=1"]
+    train(_fast_recipe(tmp_path, "train.log_every=1", "train.steps=2", *contrast))
+    records = [
+        json.loads(line) for line in (tmp_path / "run/metrics.jsonl").read_text().splitlines()
+    ]
+    grasp = [r for r in records if r["stage"] == "grasp"]
+    assert [r["step"] for r in grasp] == [1, 2]
+    assert all(math.isfinite(r["name_contrast"]) and r["name_contrast"] >= 0 for r in grasp)

@@ -15,6 +15,7 @@ from maskgrasp import geometry
 from maskgrasp.losses import (
     correspondence_loss,
     grasp_loss,
+    listwise_shares,
     maskgrasp_losses,
     match_proposals,
     presence_loss,
@@ -103,6 +104,26 @@ def test_match_is_a_conservative_stand_in_for_the_metric() -> None:
     assert success[marked].mean() > 0.8  # what the loss calls positive mostly succeeds
 
 
+def test_listwise_shares_even_or_centre_focused() -> None:
+    # Target grasps along a bar centred at x = 100; three positives, one negative.
+    gt = torch.tensor([[[80.0, 50.0, 20.0, 8.0, 0.0], [100.0, 50.0, 20.0, 8.0, 0.0],
+                        [120.0, 50.0, 20.0, 8.0, 0.0], [0.0, 0.0, 1.0, 1.0, 0.0]]])  # fmt: skip
+    valid = torch.tensor([[True, True, True, False]])  # the padding row must not move the centre
+    rects = gt[:, [0, 1, 2, 0]].clone()
+    rects[0, 3, 0] = 300.0
+    target = torch.tensor([[1.0, 1.0, 1.0, 0.0]])
+    even = listwise_shares(target, rects, gt, valid, centre_focus=0.0)
+    assert torch.allclose(even, torch.tensor([[1 / 3, 1 / 3, 1 / 3, 0.0]]))
+    focused = listwise_shares(target, rects, gt, valid, centre_focus=2.0)
+    assert torch.isclose(focused.sum(), torch.tensor(1.0)) and focused[0, 3] == 0
+    assert focused[0, 1] > focused[0, 0] and torch.isclose(focused[0, 0], focused[0, 2])
+    # Positives all far from the centre still share the mass (no underflow to zeros).
+    far = listwise_shares(target, rects + 1e4 * torch.tensor([1.0, 0, 0, 0, 0]), gt, valid, 2.0)
+    assert torch.isclose(far.sum(), torch.tensor(1.0))
+    none = listwise_shares(torch.zeros(1, 4), rects, gt, valid, centre_focus=2.0)
+    assert (none == 0).all()
+
+
 def test_losses_are_finite_without_ground_truth() -> None:
     batch, proposals = 2, 8
     rects = torch.rand(batch, proposals, 5) * 40 + 5
@@ -189,3 +210,21 @@ def test_segmentation_loss_zero_pull_push_for_separated_embeddings() -> None:
 def test_presence_loss_known_value() -> None:
     value = presence_loss(torch.zeros(2), torch.tensor([True, False]))
     torch.testing.assert_close(value, torch.tensor(math.log(2.0)))
+
+
+def test_name_contrast_prefers_the_own_prompt_and_skips_same_names() -> None:
+    from maskgrasp.losses_names import name_contrast_loss
+
+    positive = torch.tensor([[True, True, False], [False, False, False]])
+    own = torch.tensor([[2.0, 1.0, 9.0], [0.0, 0.0, 0.0]])
+    # Row 0 under two other prompts: the first scores its positives low, the second high.
+    other = torch.tensor([[[-3.0, -3.0, 9.0], [5.0, 5.0, -9.0]], [[0.0] * 3, [0.0] * 3]])
+    different = torch.tensor([[0.1, 0.2], [0.1, 0.1]])
+    loss = name_contrast_loss(own, other, positive, different)
+    logits = torch.tensor([[2.0, 1.0]]).logsumexp(1).item(), -3 + math.log(2), 5 + math.log(2)
+    expected = -torch.log_softmax(torch.tensor(logits), 0)[0]
+    assert torch.isclose(loss, expected)  # row 1 (no positives) does not count
+    same_name = torch.tensor([[0.1, 0.99], [0.1, 0.1]])
+    assert name_contrast_loss(own, other, positive, same_name) < 0.1 * loss
+    none = torch.zeros_like(positive)
+    assert name_contrast_loss(own, other, none, different) == 0

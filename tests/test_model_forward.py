@@ -277,3 +277,27 @@ def test_proposal_version_changes_selection_only(batch: dict) -> None:
     assert all(torch.isfinite(v).all() for v in outputs.values() if v.is_floating_point())
     cells = outputs["proposal_cells"]
     assert (cells[:, 1:] > cells[:, :-1]).all()  # distinct cells, spatial order
+
+
+def test_other_prompts_score_each_image_under_the_rolled_prompts(batch: dict) -> None:
+    model = MaskGrasp(small_config()).eval()
+    tokens, mask = text_inputs(4)
+    tokens[3] = tokens[2]  # rows 2 and 3 share a prompt: similarity 1 at shift 1 of row 3
+    with torch.no_grad():
+        outputs = model(batch["image"], tokens, mask, other_prompts=2)
+        features = model.encode_image(batch["image"])
+        shifted = model.decode(features, tokens.roll(2, 0), mask.roll(2, 0))["pred_scores"]
+    other = outputs["pred_scores_other_prompts"]
+    assert other.shape == (4, 2, 16) and outputs["other_prompt_similarity"].shape == (4, 2)
+    # Row b at shift 2 is image b under prompt b-2, as a decode on the rolled prompts gives.
+    assert torch.allclose(other[:, 1], shifted, atol=1e-5)
+    assert outputs["other_prompt_similarity"][3, 0] > 0.999
+    assert outputs["other_prompt_similarity"][1, 0] < 0.9
+    losses = maskgrasp_losses(
+        model.train()(batch["image"], tokens, mask, other_prompts=2),
+        batch,
+        stride=4,
+        size_reference=16.0,
+        weights={"name_contrast_weight": 0.5, "name_contrast_prompts": 2},
+    )
+    assert torch.isfinite(losses["name_contrast"]) and torch.isfinite(losses["loss"])

@@ -246,17 +246,64 @@ class MaskGrasp(nn.Module):
 
     # ----------------------------------------------------------------- both
     def forward(
-        self, image: torch.Tensor, text_tokens: torch.Tensor, text_mask: torch.Tensor
+        self,
+        image: torch.Tensor,
+        text_tokens: torch.Tensor,
+        text_mask: torch.Tensor,
+        other_prompts: int = 0,
     ) -> dict[str, torch.Tensor]:
         """decode(encode_image(image)) plus the training extras (dense maps, z^vis, z^seg)."""
-        return self.forward_frozen(self.frozen_features(image), text_tokens, text_mask)
+        frozen = self.frozen_features(image)
+        return self.forward_frozen(frozen, text_tokens, text_mask, other_prompts)
+
+    def score_other_prompts(
+        self,
+        image_features: dict[str, torch.Tensor],
+        text_tokens: torch.Tensor,
+        text_mask: torch.Tensor,
+        count: int,
+    ) -> dict[str, torch.Tensor]:
+        """Row b's proposals scored under the prompts of rows b-1 .. b-count (rolled batch)."""
+        batch = text_tokens.shape[0]
+        shifts = range(1, count + 1)
+        features: dict[str, torch.Tensor] = {
+            key: image_features[key].repeat(count, *[1] * (image_features[key].dim() - 1))
+            for key in ("vision_tokens", "segmentation_tokens", "proposal_rects")
+            if key in image_features
+        }  # each [R*B,...]: the batch repeated once per shift
+        tokens = torch.cat([text_tokens.roll(shift, 0) for shift in shifts])  # [R*B,K,D]
+        mask = torch.cat([text_mask.roll(shift, 0) for shift in shifts])  # [R*B,K]
+        scores = self.decode_with_extras(features, tokens, mask)["pred_scores"]  # [R*B,M]
+        with torch.no_grad():
+            weights = text_mask.to(text_tokens.dtype).unsqueeze(-1)  # [B,K,1]
+            sentence = (text_tokens * weights).sum(1) / weights.sum(1).clamp(min=1.0)  # [B,D]
+            sentence = nn.functional.normalize(sentence, dim=-1)
+            similarity = torch.stack(
+                [(sentence * sentence.roll(shift, 0)).sum(-1) for shift in shifts], 1
+            )  # [B,R]
+        return {
+            "pred_scores_other_prompts": scores.view(count, batch, -1).transpose(0, 1),  # [B,R,M]
+            "other_prompt_similarity": similarity,
+        }
 
     def forward_frozen(
-        self, frozen: FrozenFeatures, text_tokens: torch.Tensor, text_mask: torch.Tensor
+        self,
+        frozen: FrozenFeatures,
+        text_tokens: torch.Tensor,
+        text_mask: torch.Tensor,
+        other_prompts: int = 0,
     ) -> dict[str, torch.Tensor]:
-        """forward() from precomputed frozen features (the training fast path)."""
+        """forward() from precomputed frozen features (the training fast path).
+
+        `other_prompts` R > 0 also scores each image's proposals under the prompts of the R
+        next batch rows (maskgrasp.losses_names): "pred_scores_other_prompts" [B,R,M] and the
+        cosine of the prompts' mean token embeddings, "other_prompt_similarity" [B,R]."""
         image_features = self.encode_frozen_features(frozen)
         outputs = self.decode_with_extras(image_features, text_tokens, text_mask)
+        if other_prompts > 0:
+            outputs.update(
+                self.score_other_prompts(image_features, text_tokens, text_mask, other_prompts)
+            )
         for key in ("pred_dense", "proposal_logits", "proposal_cells"):
             outputs[key] = image_features[key]
         for key in ("pred_foreground", "pred_instance_embedding"):
