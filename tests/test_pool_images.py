@@ -159,3 +159,33 @@ def test_every_comparison_recipe_has_one_budget_and_one_pool() -> None:
         assert r["data"]["generator"] == "maskgrasp-synth-2.0.0", name
     for name in COMPARISON[1:3]:  # the ablations: the main run's segmentation extractor
         assert recipes[name]["train"]["extractor_from"] == "runs/maskgrasp/segmentation_last.pt"
+
+
+# Experiments beside the comparison: configs/maskgrasp.toml plus the one setting each tests.
+EXPERIMENTS = {
+    "maskgrasp_novel": {("data", "novel_names")},
+    "maskgrasp_centre": {("loss", "listwise_centre_focus")},
+    "maskgrasp_names": {("loss", "name_contrast_weight"), ("loss", "name_contrast_prompts")},
+}
+# What every experiment changes besides: its name and folder, and the shared extractor in place
+# of its own segmentation stage.
+EXPERIMENT_FRAME = {
+    ("run", "name"),
+    ("run", "out_dir"),
+    ("segmentation", "steps"),
+    ("train", "extractor_from"),
+}
+
+
+def test_each_experiment_recipe_changes_only_its_own_setting() -> None:
+    base = load_recipe(REPO / "configs" / "maskgrasp.toml")
+    for name, setting in EXPERIMENTS.items():
+        recipe = load_recipe(REPO / "configs" / f"{name}.toml")
+        changed = {
+            (section, key)
+            for section in set(recipe) | set(base)
+            for key in set(recipe.get(section, {})) | set(base.get(section, {}))
+            if recipe.get(section, {}).get(key) != base.get(section, {}).get(key)
+        }
+        assert changed == setting | EXPERIMENT_FRAME, name
+        assert recipe["train"]["extractor_from"] == "runs/maskgrasp/segmentation_last.pt"
