@@ -39,3 +39,15 @@ def name_contrast_loss(
     logits = torch.cat([own[:, None], other.masked_fill(~negative, float("-inf"))], 1)  # [B,1+R]
     rows = logits[has_positive]
     return -torch.log_softmax(rows, dim=1)[:, 0].mean()
+
+
+def check_name_contrast_settings(loss: dict[str, object]) -> None:
+    """A weight without prompts to contrast (or prompts without a weight) is a recipe error:
+    the term would be silently off, or its second decode computed for nothing."""
+    weight = float(loss.get("name_contrast_weight", 0.0))  # type: ignore[arg-type]
+    prompts = int(loss.get("name_contrast_prompts", 0))  # type: ignore[call-overload]
+    if (weight > 0) != (prompts > 0):
+        raise ValueError(
+            "loss.name_contrast_weight and loss.name_contrast_prompts go together: "
+            f"got weight {weight} with {prompts} prompts"
+        )

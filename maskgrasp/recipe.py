@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from maskgrasp.losses import LOSS_DEFAULTS
+from maskgrasp.losses_names import check_name_contrast_settings
 
 DEFAULT_RECIPE: dict[str, Any] = {
     "run": {"name": "maskgrasp", "out_dir": "runs/maskgrasp", "seed": 0, "device": "auto"},
@@ -115,6 +116,7 @@ def load_recipe(path: str | Path | None, overrides: list[str] | None = None) -> 
             node = node.setdefault(section, {})
         node[leaf] = _parse_value(text.strip())
     check_recipe_keys(recipe, DEFAULT_RECIPE)
+    check_name_contrast_settings(recipe["loss"])
     return recipe
 
 

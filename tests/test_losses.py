@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -228,3 +229,13 @@ def test_name_contrast_prefers_the_own_prompt_and_skips_same_names() -> None:
     assert name_contrast_loss(own, other, positive, same_name) < 0.1 * loss
     none = torch.zeros_like(positive)
     assert name_contrast_loss(own, other, none, different) == 0
+
+
+def test_a_name_contrast_weight_needs_prompts_and_the_other_way_round() -> None:
+    from maskgrasp.recipe import load_recipe
+
+    for overrides in (["loss.name_contrast_weight=0.5"], ["loss.name_contrast_prompts=4"]):
+        with pytest.raises(ValueError, match="go together"):
+            load_recipe(None, overrides)
+    both = ["loss.name_contrast_weight=0.5", "loss.name_contrast_prompts=4"]
+    assert load_recipe(None, both)["loss"]["name_contrast_prompts"] == 4

@@ -295,8 +295,8 @@ class MaskGrasp(nn.Module):
     ) -> dict[str, torch.Tensor]:
         """forward() from precomputed frozen features (the training fast path).
 
-        `other_prompts` R > 0 also scores each image's proposals under the prompts of the R
-        next batch rows (maskgrasp.losses_names): "pred_scores_other_prompts" [B,R,M] and the
+        `other_prompts` R > 0 also scores row b's proposals under the prompts of rows b-1 ..
+        b-R (maskgrasp.losses_names): "pred_scores_other_prompts" [B,R,M] and the
         cosine of the prompts' mean token embeddings, "other_prompt_similarity" [B,R]."""
         image_features = self.encode_frozen_features(frozen)
         outputs = self.decode_with_extras(image_features, text_tokens, text_mask)
