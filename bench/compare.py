@@ -249,6 +249,18 @@ def run(
     unknown = (score_only or set()) - {entry.name for entry in entries} - sanity_names
     if unknown:
         raise ValueError(f"--score-only: no rows named {sorted(unknown)} in {manifest}")
+    # Before any scoring: a full run takes minutes a row, and one missing file would end it.
+    wanted = [e for e in entries if score_only is None or e.name in score_only]
+    missing = [
+        f"{e.name} ({e.checkpoint})"
+        for e in wanted
+        if not e.not_trained and not resolve(data["base"], e.checkpoint).is_file()
+    ]
+    if missing:
+        raise FileNotFoundError(
+            f"no checkpoint for {', '.join(missing)}: train it (scripts/comparison.sh) or mark "
+            f"the row not_trained in {manifest}"
+        )
     rows: list[dict[str, Any]] = []
     for entry in entries:
         if score_only is not None:

@@ -239,3 +239,24 @@ def test_figure_draws_each_models_top_grasp(workspace: Path) -> None:
     # Two rows of panels (ground truth + two models), not a blank canvas.
     assert width > 600 and height > 300
     assert colours > 1000
+
+
+def test_a_missing_checkpoint_stops_the_run_before_any_scoring(workspace: Path) -> None:
+    manifest = workspace / "missing.toml"
+    manifest.write_text(
+        (workspace / "compare.toml").read_text().replace('"ggcnn.pt"', '"not_here.pt"')
+    )
+    command = [sys.executable, "-m", "bench.compare", "--quick", "--manifest", str(manifest)]
+    completed = subprocess.run(
+        command
+        + ["--results-dir", str(workspace / "missing_results")]
+        + ["--markdown", str(workspace / "missing.md")],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert completed.returncode != 0
+    assert "no checkpoint for ggcnn_text (not_here.pt)" in completed.stderr
+    assert "[compare] maskgrasp" not in completed.stderr  # nothing was scored first
+    assert not (workspace / "missing_results").exists()
