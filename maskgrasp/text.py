@@ -179,6 +179,14 @@ def pad_token_embeddings(embeddings: list[torch.Tensor]) -> tuple[torch.Tensor, 
     return tokens, mask
 
 
+def pool_text(text_tokens: torch.Tensor, text_mask: torch.Tensor) -> torch.Tensor:
+    """Masked mean of token embeddings [B,K,D] → sentence embedding [B,D] (MiniLM's pooling)."""
+    weights = text_mask.to(text_tokens.dtype).unsqueeze(-1)  # [B,K,1]
+    total = (text_tokens * weights).sum(dim=1)  # [B,D]
+    count = weights.sum(dim=1).clamp(min=1.0)  # [B,1]
+    return total / count
+
+
 if __name__ == "__main__":
     encoder = TextEncoder()
     tokens, mask = encoder.encode(sys.argv[1:] or ["pick up the red mug by its handle"])

@@ -30,11 +30,11 @@ from maskgrasp.baselines.dense import (
     GraspMapHeads,
     PeakDecoder,
     PresenceHead,
-    pool_text,
     print_demo,
 )
 from maskgrasp.baselines.losses import DenseGraspLossMixin
 from maskgrasp.model.backbone import TAP_CHANNELS, Backbone
+from maskgrasp.text import pool_text
 
 
 @dataclass

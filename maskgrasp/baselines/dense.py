@@ -60,14 +60,6 @@ class DenseDecodeConfig:
         return self.width_fraction * self.input_size
 
 
-def pool_text(text_tokens: Tensor, text_mask: Tensor) -> Tensor:
-    """Masked mean of token embeddings [B,K,D] → sentence embedding [B,D] (MiniLM's pooling)."""
-    weights = text_mask.to(text_tokens.dtype).unsqueeze(-1)  # [B,K,1]
-    total = (text_tokens * weights).sum(dim=1)  # [B,D]
-    count = weights.sum(dim=1).clamp(min=1.0)  # [B,1]
-    return total / count
-
-
 class FiLM(nn.Module):
     """Feature-wise modulation of a feature map by the pooled prompt: x·(1+γ(t)) + β(t)."""
 

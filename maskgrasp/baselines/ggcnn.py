@@ -26,10 +26,10 @@ from maskgrasp.baselines.dense import (
     GraspMapHeads,
     PeakDecoder,
     PresenceHead,
-    pool_text,
     print_demo,
 )
 from maskgrasp.baselines.losses import DenseGraspLossMixin
+from maskgrasp.text import pool_text
 
 
 @dataclass

@@ -27,11 +27,11 @@ from maskgrasp.baselines.dense import (
     GraspMapHeads,
     PeakDecoder,
     PresenceHead,
-    pool_text,
     print_demo,
 )
 from maskgrasp.baselines.losses import DenseGraspLossMixin
 from maskgrasp.model.proposal_head import trunk_autocast
+from maskgrasp.text import pool_text
 
 
 @dataclass

@@ -28,6 +28,7 @@ from maskgrasp.model.proposal_head import ProposalHead, cell_centres
 from maskgrasp.model.roi import sample_rectangles
 from maskgrasp.model.scoring_head import ScoringHead
 from maskgrasp.model.segmentation_head import SegmentationHead
+from maskgrasp.text import pool_text
 
 Stage = Literal["segmentation", "grasp"]
 
@@ -275,9 +276,7 @@ class MaskGrasp(nn.Module):
         mask = torch.cat([text_mask.roll(shift, 0) for shift in shifts])  # [R*B,K]
         scores = self.decode_with_extras(features, tokens, mask)["pred_scores"]  # [R*B,M]
         with torch.no_grad():
-            weights = text_mask.to(text_tokens.dtype).unsqueeze(-1)  # [B,K,1]
-            sentence = (text_tokens * weights).sum(1) / weights.sum(1).clamp(min=1.0)  # [B,D]
-            sentence = nn.functional.normalize(sentence, dim=-1)
+            sentence = nn.functional.normalize(pool_text(text_tokens, text_mask), dim=-1)  # [B,D]
             similarity = torch.stack(
                 [(sentence * sentence.roll(shift, 0)).sum(-1) for shift in shifts], 1
             )  # [B,R]
