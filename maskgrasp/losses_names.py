@@ -18,6 +18,8 @@ loss.name_contrast_prompts (R).
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 
 
@@ -41,11 +43,11 @@ def name_contrast_loss(
     return -torch.log_softmax(rows, dim=1)[:, 0].mean()
 
 
-def check_name_contrast_settings(loss: dict[str, object]) -> None:
-    """A weight without prompts to contrast (or prompts without a weight) is a recipe error:
-    the term would be silently off, or its second decode computed for nothing."""
-    weight = float(loss.get("name_contrast_weight", 0.0))  # type: ignore[arg-type]
-    prompts = int(loss.get("name_contrast_prompts", 0))  # type: ignore[call-overload]
+def check_name_contrast_settings(loss: dict[str, Any]) -> None:
+    """A recipe's [loss] (defaults filled in): a weight without prompts to contrast, or prompts
+    without a weight, is an error: the term would be silently off, or its second decode
+    computed for nothing."""
+    weight, prompts = float(loss["name_contrast_weight"]), int(loss["name_contrast_prompts"])
     if (weight > 0) != (prompts > 0):
         raise ValueError(
             "loss.name_contrast_weight and loss.name_contrast_prompts go together: "

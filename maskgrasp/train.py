@@ -201,7 +201,7 @@ def run_stage(
     log_path = out_dir / "metrics.jsonl"
     progress = tqdm(total=total, initial=step, desc=stage, disable=rank != 0, dynamic_ncols=True)
     window: dict[str, list[float]] = {}
-    other_prompts = int(recipe["loss"].get("name_contrast_prompts", 0))
+    other_prompts = int(recipe["loss"]["name_contrast_prompts"])
     started = window_started = time.perf_counter()
     first_step = window_first = step
     while step < total:
