@@ -27,7 +27,7 @@ import numpy as np
 
 from maskgrasp.data.categories import UNSEEN_CATEGORIES
 from maskgrasp.data.dataset import GraspAnythingDataset
-from maskgrasp.evaluate import score_sample
+from maskgrasp.evaluate import predict_in_batches, score_sample
 from maskgrasp.predictors import CheckpointPredictor
 
 SITES = (
@@ -68,21 +68,16 @@ def miss_sites(
     """Share of present prompts per site (SITES), over the first `limit` present prompts."""
     present = [i for i in range(len(dataset)) if dataset.samples[i].present][:limit]
     counts: Counter[str] = Counter()
-    for start in range(0, len(present), 16):
-        chunk = present[start : start + 16]
-        raws = [dataset.raw(i) for i in chunk]
-        for i, raw, (rects, scores, presence) in zip(
-            chunk, raws, predictor.predict(raws), strict=True
-        ):
-            sample = dataset.samples[i]
-            assert sample.object_index is not None  # present prompts only
-            names = dataset.index.object_names[sample.scene]
-            centre = np.asarray(rects[int(np.argmax(scores))][:2])
-            site = site_of(centre, raw.instance_masks, names, int(sample.object_index), radius)
-            if site == "target object":
-                success = score_sample(raw, rects, scores, presence, 1).success
-                site += ", success" if success else ", missed"
-            counts[site] += 1
+    for i, raw, (rects, scores, presence) in predict_in_batches(predictor, dataset, present):
+        sample = dataset.samples[i]
+        assert sample.object_index is not None  # present prompts only
+        names = dataset.index.object_names[sample.scene]
+        centre = np.asarray(rects[int(np.argmax(scores))][:2])
+        site = site_of(centre, raw.instance_masks, names, int(sample.object_index), radius)
+        if site == "target object":
+            success = score_sample(raw, rects, scores, presence, 1).success
+            site += ", success" if success else ", missed"
+        counts[site] += 1
     total = max(1, sum(counts.values()))
     return {"prompts": float(sum(counts.values()))} | {s: counts[s] / total for s in SITES}
 

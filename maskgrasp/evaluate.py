@@ -22,6 +22,7 @@ import argparse
 import json
 import re
 import sys
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -132,17 +133,32 @@ def collect_records(
 ) -> list[Record]:
     """Run the predictor over a dataset with a `raw(i)` accessor (GraspAnythingDataset)."""
     count = len(dataset) if limit is None else min(limit, len(dataset))
-    records: list[Record] = []
-    starts = range(0, count, batch_size)
+    return [
+        score_sample(raw, rects, scores, presence, top_k)
+        for _, raw, (rects, scores, presence) in predict_in_batches(
+            predictor, dataset, range(count), batch_size, progress
+        )
+    ]
+
+
+def predict_in_batches(
+    predictor: Predictor,
+    dataset: Any,
+    positions: Sequence[int],
+    batch_size: int = 16,
+    progress: bool = False,
+) -> Iterator[tuple[int, Any, tuple[np.ndarray, np.ndarray, float]]]:
+    """(position, raw sample, (rects, scores, presence)) for each dataset position, in order,
+    the predictor called on `batch_size` raw samples at a time."""
+    starts = range(0, len(positions), batch_size)
     if progress:
         from tqdm import tqdm
 
         starts = tqdm(starts, desc="evaluate", unit="batch")
     for start in starts:
-        raws = [dataset.raw(i) for i in range(start, min(count, start + batch_size))]
-        for raw, (rects, scores, presence) in zip(raws, predictor.predict(raws), strict=True):
-            records.append(score_sample(raw, rects, scores, presence, top_k))
-    return records
+        chunk = positions[start : start + batch_size]
+        raws = [dataset.raw(i) for i in chunk]
+        yield from zip(chunk, raws, predictor.predict(raws), strict=True)
 
 
 def _sigmoid(value: np.ndarray) -> np.ndarray:
