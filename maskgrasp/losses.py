@@ -204,7 +204,6 @@ def listwise_shares(
     weighs exp(-f·r²): r = the distance of its centre from the mean centre of the target's
     valid grasps, over their RMS spread (+ 2 px), a place a rescaled frame maps onto itself.
     """
-    weights = target
     if centre_focus > 0 and gt_grasps_valid is not None and gt_grasps.shape[1] > 0:
         valid = gt_grasps_valid.to(target.dtype)  # [B,G]
         count = valid.sum(1).clamp(min=1.0)  # [B]
@@ -217,7 +216,7 @@ def listwise_shares(
         log_weights = (-centre_focus * radius_sq).masked_fill(target <= 0, float("-inf"))
         shares = torch.softmax(log_weights, dim=1)
         return torch.nan_to_num(shares, nan=0.0)  # rows without positives: all zero
-    return weights / weights.sum(1, keepdim=True).clamp(min=1e-12)
+    return target / target.sum(1, keepdim=True).clamp(min=1e-12)
 
 
 def grasp_loss(
