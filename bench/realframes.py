@@ -155,7 +155,11 @@ def summarise(outcomes: list[PromptOutcome]) -> dict[str, Any]:
     return {
         "frames": len({o.image for o in outcomes}),
         "pointing": _rate([bool(o.pointing) for o in present]),
-        "pointing_by_chance": float(np.mean([o.box_share for o in present])) if present else None,
+        "pointing_by_chance": (
+            float(np.mean(np.asarray([o.box_share for o in present], np.float64)))
+            if present
+            else None
+        ),
         "found_when_present": _rate([o.found for o in present]),
         "not_found_when_absent": _rate([not o.found for o in absent]),
         "presence_right": _rate([o.presence_right for o in outcomes]),

@@ -90,7 +90,7 @@ def expose(rng: np.random.Generator, image: np.ndarray) -> np.ndarray:
     # Shot noise grows with the square root of the signal, read noise does not: one table.
     read, shot = rng.uniform(1.0, 4.0), rng.uniform(0.0, 0.06)
     sigma = np.sqrt(read**2 + shot * 255.0 * levels).astype(np.float32)
-    noise = sigma[cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY)]
+    noise = sigma[cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY).astype(np.intp)]
     noise *= rng.standard_normal((size, size), dtype=np.float32)
     coarse = rng.uniform(0.0, 2.5) * rng.standard_normal(
         (size // 2, size // 2, 3), dtype=np.float32
