@@ -55,6 +55,8 @@ def measure_model(model: Any, exported: Path | None, runs: int, warmup: int) -> 
 def measure_onnxruntime(
     model: Any, exported: Path | None, image: Any, tokens: Any, mask: Any, runs: int, warmup: int
 ) -> dict[str, Any]:
+    from export.pipeline import export_grasp_graphs
+    from maskgrasp.model.registry import input_fit
     from maskgrasp.pipeline import GraspNetwork
     from maskgrasp.sessions import SessionSettings
 
@@ -63,7 +65,16 @@ def measure_onnxruntime(
             folder, source = exported, str(exported)
         else:
             folder, source = Path(scratch), "exported on the fly by bench.compare"
-            _export_grasp_graphs(model, image, tokens, mask, folder)
+            # The export's own graphs, as `python -m export` writes them (timed, not checked:
+            # a briefly trained model's near-tied proposals need not pass the parity rule).
+            export_grasp_graphs(
+                model,
+                folder,
+                int(image.shape[-1]),
+                int(tokens.shape[-1]),
+                resize=input_fit(model),
+                verify=False,
+            )
         # The pipeline's own graph runner and session factory, CPU, as the service sets it.
         network = GraspNetwork(
             folder / "image_encoder.onnx",
@@ -77,19 +88,3 @@ def measure_onnxruntime(
             network.run(image_array, [1], tokens_array, mask_array)
 
         return {"ms": median_ms(run, runs, warmup), "source": source}
-
-
-def _export_grasp_graphs(model: Any, image: Any, tokens: Any, mask: Any, folder: Path) -> None:
-    import torch
-
-    from export import graphs
-
-    with torch.inference_mode():
-        features = model.encode_image(image)
-        names = sorted(features)
-        keys = graphs.decoder_output_keys(model.decode(features, tokens, mask))
-    features = {name: value.clone() for name, value in features.items()}
-    graphs.export_image_encoder(model, names, image, folder / "image_encoder.onnx")
-    graphs.export_grasp_decoder(
-        model, names, keys, features, tokens, mask, folder / "grasp_decoder.onnx"
-    )

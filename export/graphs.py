@@ -3,7 +3,9 @@
 Every model of the registry exposes ``encode_image(image) -> dict`` and
 ``decode(features, text_tokens, text_mask) -> dict`` (docs/interfaces.md). The wrappers below
 turn those dicts into fixed, named graph inputs and outputs, and ``torch.onnx.export`` with
-``dynamo=True`` at its default opset writes them with dynamic batch (and token) axes.
+``dynamo=True`` at its default opset writes them with dynamic batch (and token) axes; a model
+that takes camera frames as they are (card preprocess.resize "frame") also gets dynamic input
+height and width, in multiples of 32, and its decoder the image features' spatial axes.
 Decoding, NMS and letterbox mapping stay outside the graphs, in maskgrasp/geometry.py.
 
 Used by export.pipeline; run ``python -m export --help`` for the command line.
@@ -16,6 +18,8 @@ from typing import Any
 
 import torch
 from torch import nn
+
+from maskgrasp.geometry import FRAME_MULTIPLE
 
 # Graph output names of the decoder, in this order; `attention` only when the model gives it.
 DECODER_OUTPUTS = {
@@ -32,7 +36,7 @@ TextTransformer = Any
 
 
 class ImageEncoderGraph(nn.Module):
-    """image [B,3,S,S] → the model's image features, as a tuple in `feature_names` order."""
+    """image [B,3,Hi,Wi] → the model's image features, as a tuple in `feature_names` order."""
 
     def __init__(self, model: GraspModel, feature_names: list[str]) -> None:
         super().__init__()
@@ -94,16 +98,25 @@ def _save(program: torch.onnx.ONNXProgram | None, path: Path) -> None:
 
 
 def export_image_encoder(
-    model: GraspModel, feature_names: list[str], example_image: torch.Tensor, path: Path
+    model: GraspModel,
+    feature_names: list[str],
+    example_image: torch.Tensor,
+    path: Path,
+    any_input_shape: bool = False,
 ) -> None:
+    """`any_input_shape`: height and width are graph axes too (multiples of FRAME_MULTIPLE)."""
     batch = torch.export.Dim("batch", min=1, max=1024)
+    axes: dict[int, Any] = {0: batch}
+    if any_input_shape:
+        axes[2] = FRAME_MULTIPLE * torch.export.Dim("height_blocks", min=2, max=64)
+        axes[3] = FRAME_MULTIPLE * torch.export.Dim("width_blocks", min=2, max=64)
     program = torch.onnx.export(
         ImageEncoderGraph(model, feature_names).eval(),
         (example_image,),
         dynamo=True,
         input_names=["image"],
         output_names=feature_names,
-        dynamic_shapes=({0: batch},),
+        dynamic_shapes=(axes,),
         optimize=True,
         verbose=False,
     )
@@ -118,11 +131,20 @@ def export_grasp_decoder(
     example_tokens: torch.Tensor,
     example_mask: torch.Tensor,
     path: Path,
+    spatial_axes: dict[str, tuple[int, ...]] | None = None,
 ) -> None:
+    """`spatial_axes`: per image feature, the axes that follow the input's height and width."""
     batch = torch.export.Dim("batch", min=1, max=1024)
     tokens = torch.export.Dim("tokens", min=1, max=512)
     feature_values = tuple(example_features[name] for name in feature_names)
-    dynamic_shapes = tuple({0: batch} for _ in feature_names) + (
+
+    def feature_axes(name: str) -> dict[int, Any]:
+        axes: dict[int, Any] = {0: batch}
+        for axis in (spatial_axes or {}).get(name, ()):
+            axes[axis] = torch.export.Dim(f"{name}_{axis}", min=2, max=4096)
+        return axes
+
+    dynamic_shapes = tuple(feature_axes(name) for name in feature_names) + (
         {0: batch, 1: tokens},
         {0: batch, 1: tokens},
     )

@@ -41,6 +41,7 @@ from onnxruntime.quantization import (
 )
 
 from maskgrasp.card import ModelCard, sha256_of
+from maskgrasp.geometry import SQUARE
 from maskgrasp.imageio import read_image
 from maskgrasp.preprocess import model_input
 
@@ -116,10 +117,13 @@ def calibration_images(folder: Path, count: int) -> list[Path]:
 
 
 class ImageFolderReader(CalibrationDataReader):
-    """Feeds the encoder's `image` input from image files, one [1,3,S,S] batch at a time."""
+    """Feeds the encoder's `image` input from image files, one [1,3,Hi,Wi] batch at a time,
+    resized as the card says (maskgrasp.preprocess)."""
 
-    def __init__(self, paths: Sequence[Path], size: int, mean: Any, std: Any) -> None:
-        self.paths, self.size = list(paths), size
+    def __init__(
+        self, paths: Sequence[Path], size: int, mean: Any, std: Any, resize: str = SQUARE
+    ) -> None:
+        self.paths, self.size, self.resize = list(paths), size, resize
         self.mean, self.std = np.asarray(mean, np.float32), np.asarray(std, np.float32)
         self._iterator: Iterator[Path] = iter(self.paths)
 
@@ -128,7 +132,7 @@ class ImageFolderReader(CalibrationDataReader):
         if path is None:
             return None
         rgb = read_image(path)
-        return {"image": model_input(rgb, self.size, self.mean, self.std)[0]}
+        return {"image": model_input(rgb, self.size, self.mean, self.std, self.resize)[0]}
 
     def rewind(self) -> None:
         self._iterator = iter(self.paths)
@@ -193,7 +197,11 @@ def build_int8_folder(
     paths = calibration_images(calibration_data, options.images)
     preprocess = card["preprocess"]
     reader = ImageFolderReader(
-        paths, int(card["input_size"]), preprocess["mean"], preprocess["std"]
+        paths,
+        int(card["input_size"]),
+        preprocess["mean"],
+        preprocess["std"],
+        preprocess["resize"],
     )
     with tempfile.TemporaryDirectory() as scratch:
         graph = Path(scratch) / INT8_FILE

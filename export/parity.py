@@ -34,6 +34,7 @@ import onnxruntime as ort
 import torch
 
 from export.graphs import DECODER_OUTPUTS, GraspModel, TextTransformer
+from maskgrasp.geometry import FRAME, SQUARE
 from maskgrasp.sessions import SessionSettings, create_session
 
 TOLERANCE = 1e-4
@@ -41,6 +42,9 @@ TIE_GAP = 1e-6
 NEAR_TIE = 1e-3  # slot scores this close may come out in either order
 MAX_SWAPPED_PER_ROW = 1
 CHECK_SHAPES = [(3, 5), (1, 13)]  # (batch, tokens) pairs, neither the example's (2, 8)
+# A model taking frames as they are (resize "frame") is also checked on a landscape and a
+# portrait input: (batch, tokens, extra height, extra width) over its S x S.
+FRAME_CHECK_SHAPES = [(2, 6, 0, 96), (1, 7, 64, 0)]
 
 
 class ParityError(RuntimeError):
@@ -117,6 +121,7 @@ def check_grasp_network(
     input_size: int,
     text_dim: int,
     seed: int,
+    resize: str = SQUARE,
 ) -> dict[str, Any]:
     """Encoder + decoder graphs against model.encode_image/decode; returns the max deviations."""
     generator = torch.Generator().manual_seed(seed)
@@ -125,8 +130,14 @@ def check_grasp_network(
     worst: dict[str, float] = {DECODER_OUTPUTS[key]: 0.0 for key in output_keys}
     worst_tie_gap = 0.0
     compared_slots, total_slots, swapped_rows = 0, 0, 0
-    for batch, tokens in CHECK_SHAPES:
-        image = torch.randn(batch, 3, input_size, input_size, generator=generator)
+    shapes = [(batch, tokens, input_size, input_size) for batch, tokens in CHECK_SHAPES]
+    if resize == FRAME:
+        shapes += [
+            (batch, tokens, input_size + taller, input_size + wider)
+            for batch, tokens, taller, wider in FRAME_CHECK_SHAPES
+        ]
+    for batch, tokens, height, width in shapes:
+        image = torch.randn(batch, 3, height, width, generator=generator)
         text_tokens = torch.randn(batch, tokens, text_dim, generator=generator)
         text_mask = _random_text_mask(batch, tokens, generator)
         with torch.inference_mode():
@@ -198,7 +209,9 @@ def check_grasp_network(
         "rect_slots_total": total_slots,
         "rows_paired_with_a_swapped_proposal": swapped_rows,
         "tolerance": TOLERANCE,
-        "checked_shapes": [{"batch": b, "tokens": k} for b, k in CHECK_SHAPES],
+        "checked_shapes": [
+            {"batch": b, "tokens": k, "height": h, "width": w} for b, k, h, w in shapes
+        ],
     }
 
 

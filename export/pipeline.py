@@ -24,6 +24,8 @@ from export import card as card_module
 from export import graphs, parity, weight_int8
 from export.graphs import GraspModel, TextTransformer
 from maskgrasp.data import IMAGENET_MEAN, IMAGENET_STD
+from maskgrasp.geometry import FRAME, FRAME_MULTIPLE, SQUARE
+from maskgrasp.model.registry import input_fit
 from maskgrasp.preprocess import RESAMPLING
 
 # Typical instructions, to measure what int8 does to real prompts (not only random token ids).
@@ -131,10 +133,35 @@ class GraspGraphs:
     parity: dict[str, Any]
 
 
+def spatial_feature_axes(
+    model: GraspModel, input_size: int, features: dict[str, torch.Tensor]
+) -> dict[str, tuple[int, ...]]:
+    """Axes of each image feature that change with the input's height or width."""
+    taller = model.encode_image(torch.zeros(1, 3, input_size + FRAME_MULTIPLE, input_size))
+    wider = model.encode_image(torch.zeros(1, 3, input_size, input_size + FRAME_MULTIPLE))
+    axes = {}
+    for name, value in features.items():
+        changed = tuple(
+            axis
+            for axis in range(1, value.ndim)
+            if {taller[name].shape[axis], wider[name].shape[axis]} != {value.shape[axis]}
+        )
+        if changed:
+            axes[name] = changed
+    return axes
+
+
 def export_grasp_graphs(
-    model: GraspModel, folder: Path, input_size: int, text_dim: int, seed: int = 0
+    model: GraspModel,
+    folder: Path,
+    input_size: int,
+    text_dim: int,
+    seed: int = 0,
+    resize: str = SQUARE,
+    verify: bool = True,
 ) -> GraspGraphs:
-    """image_encoder.onnx + grasp_decoder.onnx into `folder`, parity-checked (ParityError)."""
+    """image_encoder.onnx + grasp_decoder.onnx into `folder`, parity-checked (ParityError)
+    unless `verify` is off (graphs written only to be timed)."""
     generator = torch.Generator().manual_seed(seed)
     example_image = torch.randn(2, 3, input_size, input_size, generator=generator)
     example_tokens = torch.randn(2, 8, text_dim, generator=generator)
@@ -145,9 +172,14 @@ def export_grasp_graphs(
         output_keys = graphs.decoder_output_keys(
             model.decode(example_features, example_tokens, example_mask)
         )
+        spatial_axes = (
+            spatial_feature_axes(model, input_size, example_features) if resize == FRAME else {}
+        )
     # Tensors made under inference_mode cannot be traced; plain copies can.
     example_features = {name: value.clone() for name, value in example_features.items()}
-    graphs.export_image_encoder(model, feature_names, example_image, folder / "image_encoder.onnx")
+    graphs.export_image_encoder(
+        model, feature_names, example_image, folder / "image_encoder.onnx", resize == FRAME
+    )
     graphs.export_grasp_decoder(
         model,
         feature_names,
@@ -156,9 +188,14 @@ def export_grasp_graphs(
         example_tokens,
         example_mask,
         folder / "grasp_decoder.onnx",
+        spatial_axes,
     )
-    report = parity.check_grasp_network(
-        model, folder, feature_names, output_keys, input_size, text_dim, seed + 1
+    report = (
+        parity.check_grasp_network(
+            model, folder, feature_names, output_keys, input_size, text_dim, seed + 1, resize
+        )
+        if verify
+        else {}
     )
     return GraspGraphs(feature_names, output_keys, report)
 
@@ -169,6 +206,8 @@ def export_model_folder(
     """Export `model` and the text encoder into `out_dir`; returns the card written there."""
     model = model.eval()
     input_size = int(model.config.input_size)
+    # Served as trained: a model fine-tuned on an imported folder keeps the square fit.
+    resize = input_fit(model, options.provenance.get("recipe"))
     generator = torch.Generator().manual_seed(options.seed)
     transformer, uses_token_types, text_dim = load_text_transformer(text_encoder_dir)
     vocab_size = int(transformer.config.vocab_size)
@@ -176,7 +215,9 @@ def export_model_folder(
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".export-", dir=out_dir.parent))
     try:
-        grasp_graphs = export_grasp_graphs(model, staging, input_size, text_dim, options.seed)
+        grasp_graphs = export_grasp_graphs(
+            model, staging, input_size, text_dim, options.seed, resize
+        )
         feature_names, output_keys = grasp_graphs.feature_names, grasp_graphs.output_keys
         grasp_report = grasp_graphs.parity
         text_inputs = _example_text_inputs(2, 9, vocab_size, uses_token_types, generator)
@@ -229,7 +270,7 @@ def export_model_folder(
                 "mean": list(IMAGENET_MEAN),
                 "std": list(IMAGENET_STD),
                 "color": "RGB",
-                "resize": "letterbox",
+                "resize": resize,
                 "resampling": RESAMPLING,
             },
         )

@@ -146,6 +146,7 @@ def read_back(folder: Path, verify: bool = True) -> dict[str, Any]:
             int(card["input_size"]),
             int(card["text"]["dim"]),
             seed=0,
+            resize=str(card["preprocess"]["resize"]),
         )
     training = card.get("training") or {}
     recipe = training.get("recipe") or {}

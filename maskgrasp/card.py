@@ -21,6 +21,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from maskgrasp.geometry import RESIZE_MODES
+
 CARD_FORMAT = 1
 CARD_FILE = "card.json"
 GRAPHS = ("image_encoder", "grasp_decoder", "text_encoder")
@@ -62,6 +64,7 @@ class ModelCard:
     architecture: str
     interim: bool
     input_size: int
+    resize: str  # maskgrasp.geometry.RESIZE_MODES: how a picture becomes the model input
     mean: tuple[float, float, float]
     std: tuple[float, float, float]
     text_dim: int
@@ -99,6 +102,7 @@ class ModelCard:
                 architecture=str(document.get("architecture", "")),
                 interim=bool(document.get("interim", False)),
                 input_size=int(document["input_size"]),
+                resize=str(preprocess["resize"]),
                 mean=_triple(preprocess["mean"], "preprocess.mean"),
                 std=_triple(preprocess["std"], "preprocess.std"),
                 text_dim=int(text["dim"]),
@@ -137,6 +141,8 @@ class ModelCard:
             raise ModelFolderError(f"card.json: {missing} not in its file table")
         if min(self.std) <= 0:
             raise ModelFolderError("card.json: preprocess.std must be positive")
+        if self.resize not in RESIZE_MODES:
+            raise ModelFolderError(f"card.json: preprocess.resize must be one of {RESIZE_MODES}")
 
     @classmethod
     def read(cls, folder: str | Path) -> ModelCard:

@@ -291,13 +291,28 @@ def _scaled_side(side: int, scale: float) -> int:
     return max(1, round(side * scale))
 
 
+# How a picture becomes the model input (the card's preprocess.resize).
+SQUARE = "letterbox"  # into an S×S square, the longer side to S
+FRAME = "frame"  # the shorter side to S, the input as wide as the picture needs (up to 2S)
+RESIZE_MODES = (SQUARE, FRAME)
+FRAME_MULTIPLE = 32  # input sides of a frame fit: multiples of the backbone's coarsest stride
+FRAME_MAX_ASPECT = 2  # input sides of a frame fit: S to 2S
+
+
 @dataclass(frozen=True)
 class Letterbox:
-    """An aspect-preserving resize of a `width`×`height` image into a `size`×`size` square.
+    """An aspect-preserving resize of a `width`×`height` picture into the model input.
 
-    The image is scaled by `scale` and pasted at (`pad_x`, `pad_y`); the rest is padding.
-    Uniform scaling keeps rectangles rectangular and angles unchanged, which a plain
-    non-uniform resize would not.
+    The picture is scaled by `scale` and pasted at (`pad_x`, `pad_y`) into an
+    `input_width`×`input_height` input; the rest is padding. Uniform scaling keeps rectangles
+    rectangular and angles unchanged, which a plain non-uniform resize would not. `size` is the
+    model's reference side S (its training input was S×S).
+
+    `fit(..., SQUARE)` makes the S×S square of training. `FRAME` scales the shorter side to S, so a
+    640×480 camera frame reaches the model at the scale of a square training picture rather
+    than shrunk by 3/4 into a square (which changed the top-1 grasp on most prompts,
+    bench.sampling); its input is S tall and as wide as the frame needs, rounded up to
+    FRAME_MULTIPLE, at most FRAME_MAX_ASPECT × S (a wider picture is scaled to fit that).
     """
 
     width: int
@@ -306,20 +321,39 @@ class Letterbox:
     scale: float
     pad_x: float
     pad_y: float
+    input_width: int
+    input_height: int
 
     @classmethod
-    def fit(cls, width: int, height: int, size: int) -> Letterbox:
+    def fit(cls, width: int, height: int, size: int, resize: str = SQUARE) -> Letterbox:
         if width <= 0 or height <= 0 or size <= 0:
             raise ValueError(f"letterbox needs positive sizes, got {width}x{height} -> {size}")
-        scale = size / max(width, height)
+        if resize == SQUARE:
+            scale = size / max(width, height)
+            input_width = input_height = size
+        elif resize == FRAME:
+            if size % FRAME_MULTIPLE:
+                raise ValueError(f"a frame fit needs S a multiple of {FRAME_MULTIPLE}, got {size}")
+            longest = FRAME_MAX_ASPECT * size
+            scale = min(size / min(width, height), longest / max(width, height))
+
+            def side(length: int) -> int:
+                rounded = -(-_scaled_side(length, scale) // FRAME_MULTIPLE) * FRAME_MULTIPLE
+                return min(max(size, rounded), longest)
+
+            input_width, input_height = side(width), side(height)
+        else:
+            raise ValueError(f"resize must be one of {RESIZE_MODES}, got {resize!r}")
         scaled_width, scaled_height = _scaled_side(width, scale), _scaled_side(height, scale)
         return cls(
             width=width,
             height=height,
             size=size,
             scale=scale,
-            pad_x=(size - scaled_width) // 2,
-            pad_y=(size - scaled_height) // 2,
+            pad_x=(input_width - scaled_width) // 2,
+            pad_y=(input_height - scaled_height) // 2,
+            input_width=input_width,
+            input_height=input_height,
         )
 
     @property

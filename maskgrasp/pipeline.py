@@ -4,10 +4,11 @@ Every caller runs the stages through `GraspPipeline`: the service (service/engin
 concurrent requests into one `run`), `python -m maskgrasp.evaluate --model` (raw rankings),
 the benches and the runtime CLI. The stages, each written once:
 
-    decode       bytes → upright RGB (maskgrasp.imageio) → the S×S letterbox (maskgrasp.preprocess)
+    decode       bytes → upright RGB (maskgrasp.imageio) → the model input (maskgrasp.preprocess:
+                 the S×S letterbox, or for a "frame" card the shorter side at S)
     text         token embeddings per prompt (a cache, e.g. the service's, or the text encoder)
-    model        image encoder once per frame (batched over frames), grasp decoder once per
-                 frame × prompt row (batched over all rows)
+    model        image encoder once per frame (batched over frames of one input shape), grasp
+                 decoder once per frame × prompt row (batched over all rows)
     postprocess  calibration, back to original pixels, outside-image filter, gripper limits,
                  rotated NMS, top_k; then the request's pose function, if any
 
@@ -51,6 +52,8 @@ from maskgrasp.preprocess import model_input
 from maskgrasp.sessions import SessionSettings, active_provider, create_session
 from maskgrasp.timing import median_ms
 
+WARMUP_FRAME = (480, 640)  # a VGA camera frame (rows, columns): the most common request
+
 __all__ = ["GraspPipeline", "ModelFolderError", "Query", "RequestOptions", "STAGES"]
 
 
@@ -74,14 +77,48 @@ class GraspNetwork:
 
     def run(
         self,
-        images: FloatArray,
+        images: Sequence[FloatArray] | FloatArray,
         prompts_per_image: Sequence[int],
         tokens: FloatArray,
         mask: FloatArray,
     ) -> dict[str, FloatArray]:
-        """images [B,3,S,S]; tokens [R,K,D] and mask [R,K] with R = sum(prompts_per_image)."""
-        features = self.image_encoder.run(self.feature_names, {"image": images})
+        """images: B frames [3,Hi,Wi] (or one [B,3,Hi,Wi] array); tokens [R,K,D] and mask [R,K]
+        with R = sum(prompts_per_image). Returns the decoder's outputs, [R,...] each.
+
+        Frames of different input shapes (camera frames of other aspect ratios) cannot be
+        stacked: each shape runs on its own and the rows are put back in order; an output
+        whose shape follows the input (the attention map) then comes back as an object array
+        of per-row arrays."""
         counts = np.asarray(prompts_per_image)
+        by_shape: dict[tuple[int, ...], list[int]] = {}
+        for index, image in enumerate(images):
+            by_shape.setdefault(tuple(image.shape), []).append(index)
+        if len(by_shape) == 1:
+            return self._run_stacked(np.stack(list(images)), counts, tokens, mask)
+        first_row = np.concatenate([[0], np.cumsum(counts)])
+        row_order, parts = [], []
+        for frames in by_shape.values():
+            rows = np.concatenate([np.arange(first_row[i], first_row[i + 1]) for i in frames])
+            row_order.append(rows)
+            stacked = np.stack([images[i] for i in frames])
+            parts.append(self._run_stacked(stacked, counts[frames], tokens[rows], mask[rows]))
+        inverse = np.argsort(np.concatenate(row_order))
+        merged = {}
+        for name in self.output_names:
+            values = [part[name] for part in parts]
+            if len({value.shape[1:] for value in values}) == 1:
+                merged[name] = np.concatenate(values)[inverse]
+            else:
+                ragged = np.empty(len(inverse), dtype=object)
+                ragged[:] = [row for value in values for row in value]
+                merged[name] = ragged[inverse]
+        return merged
+
+    def _run_stacked(
+        self, images: FloatArray, counts: NDArray[Any], tokens: FloatArray, mask: FloatArray
+    ) -> dict[str, FloatArray]:
+        """images [B,3,Hi,Wi] of one shape, rows of prompts per image `counts`."""
+        features = self.image_encoder.run(self.feature_names, {"image": images})
         repeated = [np.repeat(feature, counts, axis=0) for feature in features]  # [R,...]
         inputs = dict(zip(self.feature_names, repeated, strict=True))
         inputs["text_tokens"], inputs["text_mask"] = tokens, mask
@@ -163,7 +200,7 @@ class GraspPipeline:
 
     def prepare(self, image: NDArray[np.uint8]) -> Frame:
         """Upright RGB uint8 [H,W,3] → the model input, resampled as in training."""
-        tensor, box = model_input(image, self.input_size, self.mean, self.std)
+        tensor, box = model_input(image, self.input_size, self.mean, self.std, self.card.resize)
         return Frame(tensor[0], box, box.width, box.height)
 
     def frame_from_bytes(self, data: bytes, header: imageio.ImageHeader | None = None) -> Frame:
@@ -226,9 +263,13 @@ class GraspPipeline:
     # --- model ---------------------------------------------------------------------------------
 
     def grasp_network(
-        self, images: FloatArray, prompts_per_image: Sequence[int], embeddings: list[FloatArray]
+        self,
+        images: Sequence[FloatArray] | FloatArray,
+        prompts_per_image: Sequence[int],
+        embeddings: list[FloatArray],
     ) -> dict[str, FloatArray]:
-        """Image encoder on [B,3,S,S], features repeated per prompt, decoder on all rows."""
+        """Image encoder on B frames [3,Hi,Wi], features repeated per prompt, decoder on all
+        rows."""
         tokens, mask = self.pad_text(embeddings)
         return self.network.run(images, prompts_per_image, tokens, mask)
 
@@ -314,7 +355,7 @@ class GraspPipeline:
                 query.embeddings = self.text_embeddings(query.prompts, cache)[0]
             embeddings.extend(query.embeddings)
         text_done = time.perf_counter()
-        images = np.stack([query.frame.model_input for query in queries])  # [B,3,S,S]
+        images = [query.frame.model_input for query in queries]  # B x [3,Hi,Wi]
         outputs = self.grasp_network(images, [len(query.prompts) for query in queries], embeddings)
         timing = {
             TEXT: (text_done - started) * 1000.0,
@@ -352,7 +393,7 @@ class GraspPipeline:
 
     def time_model(self, frame: Frame, embeddings: list[FloatArray], repeats: int) -> float:
         """Median ms of image encoder + grasp decoder for one frame, after one warm-up run."""
-        images = frame.model_input[None]  # [1,3,S,S]
+        images = frame.model_input[None]  # [1,3,Hi,Wi]
         return median_ms(lambda: self.grasp_network(images, [len(embeddings)], embeddings), repeats)
 
     def warmup(self, runs: int = 3) -> dict[str, float]:
@@ -363,7 +404,12 @@ class GraspPipeline:
             started = time.perf_counter()
             embeddings = self.encode_text(["warm up the model"])
             text_times.append((time.perf_counter() - started) * 1000.0)
-        return {
+        timings = {
             "grasp_network_ms": self.time_model(frame, embeddings, max(1, runs)),
             "text_encoder_ms": float(np.median(text_times)),
         }
+        if self.card.resize == geometry.FRAME:
+            # A camera frame's first run at its input shape plans that shape's buffers.
+            camera = self.prepare(np.zeros(WARMUP_FRAME + (3,), np.uint8))
+            timings["camera_frame_ms"] = self.time_model(camera, embeddings, max(1, runs))
+        return timings

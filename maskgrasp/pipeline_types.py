@@ -34,7 +34,7 @@ class EmbeddingCache(Protocol):
 class Frame:
     """One picture ready for the image encoder."""
 
-    model_input: FloatArray  # [3,S,S]
+    model_input: FloatArray  # [3,Hi,Wi]: S x S, or a frame's own shape (card preprocess.resize)
     letterbox: geometry.Letterbox  # maps model-input pixels back to the original picture
     width: int
     height: int

@@ -29,7 +29,7 @@ class CheckpointPredictor:
     def __init__(self, checkpoint: str | Path, device: str = "cpu"):
         import torch
 
-        from maskgrasp.model.registry import load_checkpoint
+        from maskgrasp.model.registry import input_fit, load_checkpoint
         from maskgrasp.text import TextEncoder
 
         self.torch = torch
@@ -45,26 +45,36 @@ class CheckpointPredictor:
             device=device,
         )
         self.input_size = int(self.model.config.input_size)
+        # The fit it is exported with (the card's preprocess.resize), so that a checkpoint is
+        # scored on the inputs its exported folder is served.
+        self.resize = input_fit(self.model, state.get("recipe"))
 
     def predict(self, raws: list[Any]) -> list[tuple[np.ndarray, np.ndarray, float]]:
         from maskgrasp.data.items import make_item
 
         torch = self.torch
-        items = [make_item(raw, self.input_size) for raw in raws]
-        images = torch.stack([item["image"] for item in items]).to(self.device)
-        tokens, mask = self.text.encode([item["prompt"] for item in items])
-        with torch.inference_mode():
-            outputs = self.model.decode(
-                self.model.encode_image(images), tokens.to(self.device), mask.to(self.device)
-            )
-        results = []
+        # Pictures of one input shape run together (a frame fit makes shapes differ).
+        by_shape: dict[tuple[int, int], list[int]] = {}
         for row, raw in enumerate(raws):
             height, width = raw.image.shape[:2]
-            box = geometry.Letterbox.fit(width, height, self.input_size)
-            rects = box.to_original(outputs["pred_rects"][row].double().cpu().numpy())
-            scores = outputs["pred_scores"][row].double().cpu().numpy()
-            results.append((rects, scores, float(outputs["pred_presence"][row])))
-        return results
+            box = geometry.Letterbox.fit(width, height, self.input_size, self.resize)
+            by_shape.setdefault((box.input_height, box.input_width), []).append(row)
+        answers: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
+        for rows in by_shape.values():
+            items = [make_item(raws[row], self.input_size, resize=self.resize) for row in rows]
+            images = torch.stack([item["image"] for item in items]).to(self.device)
+            tokens, mask = self.text.encode([item["prompt"] for item in items])
+            with torch.inference_mode():
+                outputs = self.model.decode(
+                    self.model.encode_image(images), tokens.to(self.device), mask.to(self.device)
+                )
+            for index, row in enumerate(rows):
+                height, width = raws[row].image.shape[:2]
+                box = geometry.Letterbox.fit(width, height, self.input_size, self.resize)
+                rects = box.to_original(outputs["pred_rects"][index].double().cpu().numpy())
+                scores = outputs["pred_scores"][index].double().cpu().numpy()
+                answers[row] = (rects, scores, float(outputs["pred_presence"][index]))
+        return [answers[row] for row in range(len(raws))]
 
 
 class ExportedPredictor:

@@ -8,11 +8,13 @@ the same checkpoint (bench.quantization), so the pipeline calls this module.
 The input is an affine warp of the source image (`cv2.warpAffine`, bilinear, borders
 replicated) by a 3×3 source→input matrix in the continuous pixel coordinates of
 maskgrasp.geometry (pixel i covers [i, i+1)). Without augmentation the matrix is the letterbox
-scale and offset; training composes flips, rotations and zooms into it
+scale and offset (into the S×S square, or for models whose card says `resize: "frame"` into an
+input S tall and as wide as the picture needs: geometry.Letterbox); training composes flips,
+rotations and zooms into it
 (maskgrasp.data.dataset). `cv2.INTER_AREA` is not a warpAffine mode (OpenCV falls back to
 bilinear), so training always sampled bilinearly, without antialiasing, and so does this.
 
-    python -m maskgrasp.preprocess IMAGE   # prints the model input's shape and statistics
+    python -m maskgrasp.preprocess IMAGE [frame]   # prints the model input's shape and statistics
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from maskgrasp.geometry import Letterbox
+from maskgrasp.geometry import SQUARE, Letterbox
 
 FloatArray = NDArray[np.float32]
 # OpenCV samples at integer pixel centres; our coordinates put pixel centres at i + 0.5.
@@ -51,26 +53,31 @@ def pixel_centre_warp(matrix: NDArray[np.float64]) -> NDArray[np.float64]:
     return (np.linalg.inv(_HALF_PIXEL) @ matrix @ _HALF_PIXEL)[:2]
 
 
-def warp_image(image: NDArray[Any], matrix: NDArray[np.float64], size: int) -> FloatArray:
-    """RGB uint8 [H,W,3] → float32 [S,S,3] in 0..255, resampled as in training."""
-    return _warp(image, matrix, size).astype(np.float32)
+def warp_image(
+    image: NDArray[Any], matrix: NDArray[np.float64], width: int, height: int | None = None
+) -> FloatArray:
+    """RGB uint8 [H,W,3] → float32 [Hi,Wi,3] in 0..255 (Hi = Wi = `width` unless `height`
+    is given), resampled as in training."""
+    return _warp(image, matrix, width, width if height is None else height).astype(np.float32)
 
 
-def _warp(image: NDArray[Any], matrix: NDArray[np.float64], size: int) -> NDArray[Any]:
-    """The warp in the image's own dtype (uint8 in, uint8 out)."""
+def _warp(
+    image: NDArray[Any], matrix: NDArray[np.float64], width: int, height: int
+) -> NDArray[Any]:
+    """The warp into a `width`×`height` input, in the image's own dtype (uint8 in, uint8 out)."""
     return cv2.warpAffine(
         np.ascontiguousarray(image),
         pixel_centre_warp(matrix),
-        (size, size),
+        (width, height),
         flags=cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_REPLICATE,
     )
 
 
 def normalise(pixels: FloatArray, mean: NDArray[Any], std: NDArray[Any]) -> FloatArray:
-    """[S,S,3] in 0..255 → ImageNet-normalised channels-first [3,S,S] float32."""
+    """[H,W,3] in 0..255 → ImageNet-normalised channels-first [3,H,W] float32."""
     scaled = (pixels / 255.0 - np.asarray(mean, np.float32)) / np.asarray(std, np.float32)
-    return np.ascontiguousarray(scaled.transpose(2, 0, 1), dtype=np.float32)  # [3,S,S]
+    return np.ascontiguousarray(scaled.transpose(2, 0, 1), dtype=np.float32)  # [3,H,W]
 
 
 @functools.lru_cache(maxsize=8)
@@ -83,7 +90,7 @@ def _lookup_table(mean: tuple[float, ...], std: tuple[float, ...]) -> FloatArray
 
 
 def normalise_uint8(pixels: NDArray[np.uint8], mean: NDArray[Any], std: NDArray[Any]) -> FloatArray:
-    """`normalise(pixels.astype(float32), mean, std)` for uint8 [S,S,3], by table lookup: the
+    """`normalise(pixels.astype(float32), mean, std)` for uint8 [H,W,3], by table lookup: the
     same values bit for bit at ~1/7 of the time (numpy's per-pixel broadcast over 3 channels is
     slow; the service spends this on every request)."""
     table = _lookup_table(
@@ -98,19 +105,26 @@ def normalise_uint8(pixels: NDArray[np.uint8], mean: NDArray[Any], std: NDArray[
 
 
 def model_input(
-    image: NDArray[Any], size: int, mean: NDArray[Any], std: NDArray[Any]
+    image: NDArray[Any],
+    size: int,
+    mean: NDArray[Any],
+    std: NDArray[Any],
+    resize: str = SQUARE,
 ) -> tuple[FloatArray, Letterbox]:
-    """RGB uint8 [H,W,3] → ([1,3,S,S] float32, the letterbox of the image).
+    """RGB uint8 [H,W,3] → ([1,3,Hi,Wi] float32, the letterbox of the image).
 
-    Equal bit for bit to training's `normalise(warp_image(...))` (maskgrasp.data.dataset);
-    uint8 pictures take the lookup of `normalise_uint8`."""
+    The input is S×S for `resize` SQUARE, box.input_height × box.input_width for FRAME. A
+    square picture gets the same S×S input either way. Equal bit for bit to training's
+    `normalise(warp_image(...))` (maskgrasp.data.dataset); uint8 pictures take the lookup of
+    `normalise_uint8`."""
     height, width = image.shape[:2]
-    box = Letterbox.fit(width, height, size)
+    box = Letterbox.fit(width, height, size, resize)
     matrix = letterbox_matrix(box, width, height)
     if image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3:
-        return normalise_uint8(_warp(image, matrix, size), mean, std)[None], box
-    pixels = warp_image(image, matrix, size)
-    return normalise(pixels, mean, std)[None], box  # [1,3,S,S]
+        warped = _warp(image, matrix, box.input_width, box.input_height)  # [Hi,Wi,3]
+        return normalise_uint8(warped, mean, std)[None], box
+    pixels = warp_image(image, matrix, box.input_width, box.input_height)
+    return normalise(pixels, mean, std)[None], box  # [1,3,Hi,Wi]
 
 
 if __name__ == "__main__":
@@ -119,5 +133,8 @@ if __name__ == "__main__":
     from maskgrasp.data import IMAGENET_MEAN, IMAGENET_STD
 
     picture = np.asarray(Image.open(sys.argv[1]).convert("RGB"))
-    tensor, letterbox = model_input(picture, 224, np.array(IMAGENET_MEAN), np.array(IMAGENET_STD))
+    mode = sys.argv[2] if len(sys.argv) > 2 else SQUARE
+    tensor, letterbox = model_input(
+        picture, 224, np.array(IMAGENET_MEAN), np.array(IMAGENET_STD), mode
+    )
     print(tensor.shape, f"mean {tensor.mean():.3f} std {tensor.std():.3f}", letterbox)

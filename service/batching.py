@@ -25,6 +25,7 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
+from maskgrasp.geometry import Letterbox
 from maskgrasp.pipeline_types import PromptResult, Query
 from service import pose
 from service.admission import Ticket
@@ -37,6 +38,7 @@ T = TypeVar("T")
 class Outcome:
     width: int
     height: int
+    letterbox: Letterbox  # how the picture became the model input (maps the attention back)
     results: list[PromptResult]
     text_cached: list[bool]
     poses: list[list[pose.GraspPose] | None]

@@ -125,16 +125,16 @@ def heat_colours(values: ArrayLike) -> NDArray[np.uint8]:
 def attention_on_image(attention: ArrayLike, letterbox: Letterbox) -> NDArray[np.float32]:
     """Decoder attention [Hf, Wf] over the model input → [H, W] over the original image.
 
-    The attention grid covers the whole letterboxed square; the padding is cropped away and the
-    picture's part is resized to the original size.
+    The attention grid covers the whole model input (the letterboxed square, or a frame's own
+    input); the padding is cropped away and the picture's part is resized to the original size.
     """
     grid = np.asarray(attention, dtype=np.float32)
     if grid.ndim == 3 and grid.shape[0] == 1:
         grid = grid[0]  # [1, Hf, Wf] -> [Hf, Wf]
     if grid.ndim != 2:
         raise ValueError(f"attention must be [Hf, Wf], got shape {grid.shape}")
-    square = Image.fromarray(grid, mode="F").resize(
-        (letterbox.size, letterbox.size), Image.Resampling.BILINEAR
+    model_side = Image.fromarray(grid, mode="F").resize(
+        (letterbox.input_width, letterbox.input_height), Image.Resampling.BILINEAR
     )
     scaled_width, scaled_height = letterbox.scaled_size
     box = (
@@ -143,7 +143,7 @@ def attention_on_image(attention: ArrayLike, letterbox: Letterbox) -> NDArray[np
         int(letterbox.pad_x) + scaled_width,
         int(letterbox.pad_y) + scaled_height,
     )
-    picture = square.crop(box).resize(
+    picture = model_side.crop(box).resize(
         (letterbox.width, letterbox.height), Image.Resampling.BILINEAR
     )
     return np.asarray(picture, dtype=np.float32)

@@ -379,6 +379,7 @@ class Engine:
             Outcome(
                 width=job.query.frame.width,
                 height=job.query.frame.height,
+                letterbox=job.query.frame.letterbox,
                 results=results,
                 text_cached=job.text_cached,
                 poses=[result.poses for result in results],

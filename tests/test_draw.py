@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from PIL import Image, ImageDraw
 
-from maskgrasp.geometry import Letterbox, corners
+from maskgrasp.geometry import FRAME, Letterbox, corners
 from service.draw import (
     BEST_JAW,
     BEST_OPENING,
@@ -109,6 +109,18 @@ def test_attention_is_mapped_through_the_letterbox() -> None:
     assert mapped.shape == (200, 400)
     assert mapped[20:180, 230:].min() > 0.99
     assert mapped[20:180, :170].max() < 0.01
+
+
+def test_attention_of_a_frame_fit_covers_the_whole_frame() -> None:
+    # A 640x480 frame fitted as a frame: input 320 x 224, the picture 299 x 224 at x 10..309.
+    # A grid hot in the input's right quarter lands on the frame's right quarter.
+    letterbox = Letterbox.fit(640, 480, 224, FRAME)
+    grid = np.zeros((56, 80), dtype=np.float32)  # (Hf, Wf) at stride 4
+    grid[:, 60:] = 1.0  # input x >= 240 → frame x >= (240 - 10) / (224 / 480) ≈ 493
+    mapped = attention_on_image(grid, letterbox)
+    assert mapped.shape == (480, 640)
+    assert mapped[:, 510:].min() > 0.99
+    assert mapped[:, :470].max() < 0.01
 
 
 def test_overlay_brightens_where_attention_is_high() -> None:

@@ -128,6 +128,32 @@ def test_letterbox_round_trip_keeps_angles() -> None:
     assert strip.scaled_size == (224, 1)
 
 
+def test_frame_fit_keeps_the_square_scale_of_a_camera_frame() -> None:
+    """FRAME: the shorter side at S, the input as wide as the frame needs (multiples of 32,
+    S to 2S); a square picture gets exactly the square letterbox."""
+    frame = geometry.Letterbox.fit(640, 480, 224, geometry.FRAME)
+    assert frame.scale == pytest.approx(224 / 480)
+    assert (frame.input_width, frame.input_height) == (320, 224)
+    assert frame.scaled_size == (299, 224) and (frame.pad_x, frame.pad_y) == (10, 0)
+    grasps = np.array([[320.0, 240.0, 60.0, 20.0, 0.3]])
+    np.testing.assert_allclose(frame.to_original(frame.to_model(grasps)), grasps, atol=1e-9)
+    assert frame.to_model(grasps)[0, :2].tolist() == pytest.approx([10 + 320 * 224 / 480, 112])
+    portrait = geometry.Letterbox.fit(480, 640, 224, geometry.FRAME)
+    assert (portrait.input_width, portrait.input_height) == (224, 320)
+    assert geometry.Letterbox.fit(416, 416, 224, geometry.FRAME) == geometry.Letterbox.fit(
+        416, 416, 224
+    )
+    wide = geometry.Letterbox.fit(1920, 1080, 224, geometry.FRAME)
+    assert (wide.input_width, wide.input_height) == (416, 224)
+    strip = geometry.Letterbox.fit(9000, 10, 224, geometry.FRAME)  # capped at 2S, padded to S
+    assert (strip.input_width, strip.input_height) == (448, 224)
+    assert strip.scaled_size[0] == 448
+    with pytest.raises(ValueError, match="multiple of 32"):
+        geometry.Letterbox.fit(640, 480, 100, geometry.FRAME)
+    with pytest.raises(ValueError, match="resize must be"):
+        geometry.Letterbox.fit(640, 480, 224, "stretch")
+
+
 def test_gripper_limits_and_statistics() -> None:
     keep = geometry.within_gripper_limits([10.0, 50.0, 30.0], [5.0, 5.0, 1.0], 40.0, 2.0)
     assert keep.tolist() == [True, False, False]

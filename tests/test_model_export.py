@@ -1,4 +1,5 @@
-"""ONNX export of MaskGrasp's two graphs (encode_image, decode) and parity with onnxruntime.
+"""ONNX export of MaskGrasp's two graphs (encode_image, decode) and parity with onnxruntime,
+on square inputs and on a camera frame's wider input (the graphs take any height and width).
 
 python -m pytest tests/test_model_export.py -q
 """
@@ -14,43 +15,14 @@ import pytest
 import torch
 from torch import nn
 
+from export.graphs import DECODER_OUTPUTS, export_grasp_decoder, export_image_encoder
+from export.pipeline import spatial_feature_axes
+from maskgrasp.geometry import FRAME
 from maskgrasp.model.config import MaskGraspConfig
 from maskgrasp.model.maskgrasp import MaskGrasp
+from maskgrasp.model.registry import input_fit
 
-FEATURES = ("vision_tokens", "proposal_rects", "segmentation_tokens")
 OUTPUTS = ("pred_rects", "pred_scores", "pred_presence", "pred_attention")
-
-
-class ImageEncoder(nn.Module):
-    def __init__(self, model: MaskGrasp):
-        super().__init__()
-        self.model = model
-
-    def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        features = self.model.encode_image(image)
-        return tuple(features[name] for name in FEATURES)
-
-
-class GraspDecoder(nn.Module):
-    def __init__(self, model: MaskGrasp):
-        super().__init__()
-        self.model = model
-
-    def forward(
-        self,
-        vision_tokens: torch.Tensor,
-        proposal_rects: torch.Tensor,
-        segmentation_tokens: torch.Tensor,
-        text_tokens: torch.Tensor,
-        text_mask: torch.Tensor,
-    ) -> tuple[torch.Tensor, ...]:
-        features = {
-            "vision_tokens": vision_tokens,
-            "proposal_rects": proposal_rects,
-            "segmentation_tokens": segmentation_tokens,
-        }
-        outputs = self.model.decode(features, text_tokens, text_mask)
-        return tuple(outputs[name] for name in OUTPUTS)
 
 
 def session(path: Path) -> ort.InferenceSession:
@@ -77,56 +49,57 @@ def test_encode_image_and_decode_match_onnxruntime(
         pretrained_backbone=False,
     )
     model = MaskGrasp(config).eval()
+    assert input_fit(model) == FRAME
     # A trained head spreads its graspability logits; random init would leave near-ties.
     nn.init.normal_(model.proposal_head.predict.weight, std=1.0)
-    batch = torch.export.Dim("batch", min=1, max=64)
-    tokens_dim = torch.export.Dim("tokens", min=1, max=128)
     image = torch.randn(2, 3, 96, 96)
+    text = torch.randn(2, 5, 24)
+    mask = torch.ones(2, 5)
+    with torch.inference_mode():
+        features = model.encode_image(image)
+        spatial = spatial_feature_axes(model, 96, features)
+    names = sorted(features)
+    assert spatial == {"proposal_map": (1, 2)}  # [B,Hf,Wf]: the attention map's grid
+    features = {name: value.clone() for name, value in features.items()}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        torch.onnx.export(
-            ImageEncoder(model).eval(),
-            (image,),
-            str(tmp_path / "enc.onnx"),
-            dynamo=True,
-            input_names=["image"],
-            output_names=list(FEATURES),
-            dynamic_shapes={"image": {0: batch}},
-        )
-        with torch.no_grad():
-            features = ImageEncoder(model)(image)
-        text = torch.randn(2, 5, 24)
-        mask = torch.ones(2, 5)
-        names = [*FEATURES, "text_tokens", "text_mask"]
-        shapes = {name: {0: batch} for name in FEATURES}
-        shapes.update(
-            {"text_tokens": {0: batch, 1: tokens_dim}, "text_mask": {0: batch, 1: tokens_dim}}
-        )
-        torch.onnx.export(
-            GraspDecoder(model).eval(),
-            (*features, text, mask),
-            str(tmp_path / "dec.onnx"),
-            dynamo=True,
-            input_names=names,
-            output_names=["rects", "scores", "presence", "attention"],
-            dynamic_shapes=shapes,
+        export_image_encoder(model, names, image, tmp_path / "enc.onnx", any_input_shape=True)
+        export_grasp_decoder(
+            model, names, list(OUTPUTS), features, text, mask, tmp_path / "dec.onnx", spatial
         )
     encoder, decoder = session(tmp_path / "enc.onnx"), session(tmp_path / "dec.onnx")
 
-    # Other batch size and prompt length than at export time, with a padded prompt.
-    image = torch.randn(3, 3, 96, 96)
-    text = torch.randn(3, 9, 24)
-    mask = torch.ones(3, 9)
-    mask[1, 3:] = 0.0
-    with torch.no_grad():
-        expected_features = ImageEncoder(model)(image)
-        expected = GraspDecoder(model)(*expected_features, text, mask)
-    got_features = encoder.run(list(FEATURES), {"image": image.numpy()})
-    for name, want, got in zip(FEATURES, expected_features, got_features, strict=True):
-        assert np.abs(want.numpy() - got).max() <= 1e-4, name
-    inputs = dict(zip(FEATURES, got_features, strict=True))
-    inputs.update({"text_tokens": text.numpy(), "text_mask": mask.numpy()})
-    got = decoder.run(["rects", "scores", "presence", "attention"], inputs)
-    for name, want, value in zip(OUTPUTS, expected, got, strict=True):
-        assert value.shape == tuple(want.shape), name
-        assert np.abs(want.numpy() - value).max() <= 1e-4, name
+    # Other batch sizes and prompt lengths than at export time, a padded prompt, and inputs
+    # of other shapes: a landscape camera frame's and a portrait one's.
+    for batch, height, width in ((3, 96, 96), (2, 96, 160), (1, 128, 96)):
+        image = torch.randn(batch, 3, height, width)
+        text = torch.randn(batch, 9, 24)
+        mask = torch.ones(batch, 9)
+        mask[-1, 3:] = 0.0
+        with torch.no_grad():
+            expected_features = model.encode_image(image)
+            expected = model.decode(expected_features, text, mask)
+        got_features = encoder.run(names, {"image": image.numpy()})
+        for name, got in zip(names, got_features, strict=True):
+            assert np.abs(expected_features[name].numpy() - got).max() <= 1e-4, name
+        inputs = dict(zip(names, got_features, strict=True))
+        inputs.update({"text_tokens": text.numpy(), "text_mask": mask.numpy()})
+        got = decoder.run([DECODER_OUTPUTS[key] for key in OUTPUTS], inputs)
+        assert got[3].shape == (batch, height // 4, width // 4)  # attention on the input's grid
+        for key, value in zip(OUTPUTS, got, strict=True):
+            want = expected[key].numpy()
+            assert value.shape == want.shape, key
+            assert np.abs(want - value).max() <= 1e-4, key
+
+
+def test_input_fit_follows_the_model_and_what_it_was_trained_on() -> None:
+    """MaskGrasp takes frames as they are; trained on an imported folder (pictures fitted as
+    squares) it is served as squares; a baseline only ever takes squares."""
+    from maskgrasp.geometry import SQUARE
+    from maskgrasp.model.registry import build_model
+
+    maskgrasp = build_model("maskgrasp", {"pretrained_backbone": False})
+    assert input_fit(maskgrasp) == FRAME
+    assert input_fit(maskgrasp, {"data": {"path": ""}}) == FRAME
+    assert input_fit(maskgrasp, {"data": {"path": "data/mine"}}) == SQUARE
+    assert input_fit(build_model("ggcnn_text", {})) == SQUARE

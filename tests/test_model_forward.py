@@ -209,12 +209,17 @@ def test_roi_points_follow_the_rectangle_axes() -> None:
 
 
 def test_roi_sampling_reads_the_feature_map_at_the_points() -> None:
-    size = 64
     columns = (torch.arange(16, dtype=torch.float32) + 0.5) * 4  # stride-4 cell centres
     feature_map = columns.view(1, 1, 1, 16).expand(1, 1, 16, 16).contiguous()  # value = x
     rects = torch.tensor([[[30.0, 30.0, 16.0, 4.0, 0.0]]])
-    sampled = sample_rectangles(feature_map, rects, size, grid=(4, 1), context_scale=1.0)
+    sampled = sample_rectangles(feature_map, rects, 4, grid=(4, 1), context_scale=1.0)
     torch.testing.assert_close(sampled[0, 0], torch.tensor([24.0, 28.0, 32.0, 36.0]))
+    # A wide map (a camera frame's input, 96 x 64 px at stride 4): x still reads as pixels.
+    wide_columns = (torch.arange(24, dtype=torch.float32) + 0.5) * 4
+    wide = wide_columns.view(1, 1, 1, 24).expand(1, 1, 16, 24).contiguous()
+    far_right = torch.tensor([[[80.0, 30.0, 16.0, 4.0, 0.0]]])
+    sampled = sample_rectangles(wide, far_right, 4, grid=(4, 1), context_scale=1.0)
+    torch.testing.assert_close(sampled[0, 0], torch.tensor([74.0, 78.0, 82.0, 86.0]))
 
 
 def test_select_proposals_prefers_local_peaks() -> None:

@@ -25,6 +25,8 @@ from bench.load import make_test_image
 from maskgrasp import imageio
 from maskgrasp.data.dataset import GraspAnythingDataset
 from maskgrasp.data.items import make_item
+from maskgrasp.geometry import FRAME
+from maskgrasp.pipeline import GraspPipeline, Query, RequestOptions
 from service.engine import Engine, Outcome
 from service.metrics import ServiceMetrics
 from service.parsing import GraspQuery
@@ -82,8 +84,9 @@ def loaded_engine(model_dir: Path, **settings: object) -> Engine:
 def test_camera_jpeg_reaches_the_model_exactly_as_in_training(
     default_model_dir: Path, tmp_path: Path
 ) -> None:
-    """The same JPEG bytes: the service's model input equals the training pipeline's, bit for
-    bit (no reduced-scale decode, one decoder, one resampling)."""
+    """The same JPEG bytes: the service's model input equals the training pipeline's for the
+    card's fit (a 640×480 frame: 224 × 320, the shorter side at S), bit for bit (no
+    reduced-scale decode, one decoder, one resampling)."""
     folder, data = camera_frame_folder(tmp_path)
     dataset = GraspAnythingDataset(folder)
     raw = dataset.raw(0)
@@ -93,8 +96,10 @@ def test_camera_jpeg_reaches_the_model_exactly_as_in_training(
         GraspQuery(image_bytes=data, prompts=[raw.prompt], multi=False, top_k=5)
     ).query
     assert engine.pipeline is not None
-    trained = make_item(raw, engine.pipeline.input_size)["image"].numpy()
+    card = engine.pipeline.card
+    trained = make_item(raw, card.input_size, resize=card.resize)["image"].numpy()
     served = query.frame.model_input
+    assert card.resize == FRAME and served.shape == (3, 224, 320)
     assert served.dtype == trained.dtype and served.shape == trained.shape
     np.testing.assert_array_equal(served, trained)
     assert (query.frame.width, query.frame.height) == (640, 480)
@@ -126,6 +131,39 @@ def test_jpeg_and_png_of_its_decode_give_identical_answers(default_model_dir: Pa
         assert [g["center"] for g in one["grasps"]] == [g["center"] for g in other["grasps"]]
         assert [g["angle_rad"] for g in one["grasps"]] == [g["angle_rad"] for g in other["grasps"]]
         assert [g["width"] for g in one["grasps"]] == [g["width"] for g in other["grasps"]]
+
+
+def test_frames_of_every_shape_in_one_batch_answer_as_alone(default_model_dir: Path) -> None:
+    """A landscape and a portrait camera frame and a square picture in one pipeline run:
+    each reaches the model at its own input shape (shorter side at S) and gets the answer
+    it gets alone; the attention map covers each frame's own input grid."""
+    pipeline = GraspPipeline(default_model_dir)
+    pictures = [
+        imageio.decode(make_test_image(width, height, seed=seed))
+        for seed, (width, height) in enumerate(((640, 480), (480, 640), (416, 416), (640, 480)))
+    ]
+    frames = [pipeline.prepare(picture) for picture in pictures]
+    assert [frame.model_input.shape for frame in frames] == [
+        (3, 224, 320),
+        (3, 320, 224),
+        (3, 224, 224),
+        (3, 224, 320),
+    ]
+    options = RequestOptions(top_k=3)
+    prompts = [PROMPTS[:2], PROMPTS[2:3], PROMPTS[3:6], PROMPTS[1:2]]
+    together, _ = pipeline.run(
+        [Query(frame, list(texts), options) for frame, texts in zip(frames, prompts, strict=True)]
+    )
+    for frame, texts, answers in zip(frames, prompts, together, strict=True):
+        (alone,), _ = pipeline.run([Query(frame, list(texts), options)])
+        for one, other in zip(answers, alone, strict=True):
+            np.testing.assert_allclose(one.grasps, other.grasps, atol=1e-3)
+            assert abs(one.presence - other.presence) < 1e-5
+            assert one.attention is not None
+            assert one.attention.shape == (
+                frame.model_input.shape[1] // 4,
+                frame.model_input.shape[2] // 4,
+            )
 
 
 def top1(outcome: Outcome) -> list[tuple[bool, list[float] | None]]:
@@ -221,3 +259,8 @@ def test_model_input_lookup_equals_training_normalisation() -> None:
         trained = normalise(pixels, mean, std)
         assert served.dtype == trained.dtype == np.float32
         np.testing.assert_array_equal(served[0], trained)
+        # A frame fit differs only in the input's extent: a square picture gets the same input.
+        framed, frame_box = model_input(picture, 224, mean, std, FRAME)
+        assert framed.shape == (1, 3, frame_box.input_height, frame_box.input_width)
+        if height == width:
+            np.testing.assert_array_equal(framed, served)

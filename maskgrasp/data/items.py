@@ -1,7 +1,8 @@
 """One prompt sample from source pixels to the model's input: the item of docs/interfaces.md.
 
 :class:`RawSample` is a prompt at source resolution (image, masks, grasps); :func:`make_item`
-letterboxes it to the input size S (maskgrasp.geometry.Letterbox) with optional augmentation
+letterboxes it to the input size S (maskgrasp.geometry.Letterbox: the S×S square, or with
+`resize` FRAME the input a served camera frame gets) with optional augmentation
 (horizontal flip with the prompt's left/right swapped, small rotation and zoom, colour jitter),
 moving image, masks and grasps together; :func:`collate_samples` stacks items into a batch.
 The datasets (maskgrasp.data.dataset) and the view pool (maskgrasp.data.views) build on it.
@@ -19,7 +20,7 @@ import torch
 from maskgrasp.data import IMAGENET_MEAN, IMAGENET_STD
 from maskgrasp.data.prompts import mirror_prompt
 from maskgrasp.data.scene import Scene
-from maskgrasp.geometry import Letterbox, wrap_angle
+from maskgrasp.geometry import SQUARE, Letterbox, wrap_angle
 from maskgrasp.preprocess import letterbox_matrix, normalise, pixel_centre_warp, warp_image
 
 _MEAN = np.array(IMAGENET_MEAN, np.float32)
@@ -53,10 +54,10 @@ class Augmentation:
 
 
 def _affine(
-    width: int, height: int, size: int, rng: np.random.Generator | None, augment: Augmentation
+    box: Letterbox, rng: np.random.Generator | None, augment: Augmentation
 ) -> tuple[np.ndarray, bool, float, float]:
     """3×3 source→input matrix, and the flip, rotation (rad, CCW displayed) and scale in it."""
-    box = Letterbox.fit(width, height, size)
+    width, height = box.width, box.height
     matrix = letterbox_matrix(box, width, height)
     flip, rotation, zoom = False, 0.0, 1.0
     if augment.enabled and rng is not None:
@@ -69,14 +70,24 @@ def _affine(
     if rotation or zoom != 1.0:
         # getRotationMatrix2D turns counter-clockwise as displayed, like our angles.
         turn = np.vstack(
-            [cv2.getRotationMatrix2D((size / 2, size / 2), math.degrees(rotation), zoom), [0, 0, 1]]
+            [
+                cv2.getRotationMatrix2D(
+                    (box.input_width / 2, box.input_height / 2), math.degrees(rotation), zoom
+                ),
+                [0, 0, 1],
+            ]
         )
         matrix = turn @ matrix
     return matrix, flip, rotation, box.scale * zoom
 
 
 def _move_grasps(
-    grasps: np.ndarray, matrix: np.ndarray, flip: bool, rotation: float, scale: float, size: int
+    grasps: np.ndarray,
+    matrix: np.ndarray,
+    flip: bool,
+    rotation: float,
+    scale: float,
+    box: Letterbox,
 ) -> np.ndarray:
     if len(grasps) == 0:
         return np.zeros((0, 5), np.float32)
@@ -86,7 +97,8 @@ def _move_grasps(
     moved[:, 2:4] *= scale
     # A mirror reflects direction a to pi - a, i.e. -a modulo pi.
     moved[:, 4] = wrap_angle((-moved[:, 4] if flip else moved[:, 4]) + rotation)
-    inside = (moved[:, 0] >= 0) & (moved[:, 0] < size) & (moved[:, 1] >= 0) & (moved[:, 1] < size)
+    inside = (moved[:, 0] >= 0) & (moved[:, 0] < box.input_width)
+    inside &= (moved[:, 1] >= 0) & (moved[:, 1] < box.input_height)
     return moved[inside].astype(np.float32)
 
 
@@ -105,15 +117,21 @@ def make_item(
     size: int = 224,
     augment: Augmentation | None = None,
     rng: np.random.Generator | None = None,
+    resize: str = SQUARE,
 ) -> dict:
-    """Resize (and augment) one raw sample into the item dict of docs/interfaces.md."""
+    """Resize (and augment) one raw sample into the item dict of docs/interfaces.md.
+
+    The input is S×S, or with `resize` FRAME the Hi×Wi a served frame of the picture gets
+    (a square picture: S×S either way)."""
     augment = augment or Augmentation()
     height, width = raw.image.shape[:2]
-    matrix, flip, rotation, scale = _affine(width, height, size, rng, augment)
-    image = warp_image(raw.image, matrix, size)
+    box = Letterbox.fit(width, height, size, resize)
+    input_width, input_height = box.input_width, box.input_height
+    matrix, flip, rotation, scale = _affine(box, rng, augment)
+    image = warp_image(raw.image, matrix, input_width, input_height)
     if augment.enabled and rng is not None:
         image = _jitter(image, rng, augment)
-    normalised = normalise(image, _MEAN, _STD)  # [3, S, S]
+    normalised = normalise(image, _MEAN, _STD)  # [3, Hi, Wi]
     masks = [*raw.instance_masks, raw.target_mask]
     if masks:
         stacked = np.stack(masks, axis=2).astype(np.float32)  # [H, W, I+1]
@@ -123,27 +141,27 @@ def make_item(
                 cv2.warpAffine(
                     stacked[:, :, i : i + 4],
                     pixel_centre_warp(matrix),
-                    (size, size),
+                    (input_width, input_height),
                     flags=cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_CONSTANT,
-                ).reshape(size, size, -1)
+                ).reshape(input_height, input_width, -1)
                 for i in range(0, stacked.shape[2], 4)
             ],
             axis=2,
-        )  # [S, S, I+1]
-        binary = (warped > 0.5).astype(np.float32).transpose(2, 0, 1)  # [I+1, S, S]
+        )  # [Hi, Wi, I+1]
+        binary = (warped > 0.5).astype(np.float32).transpose(2, 0, 1)  # [I+1, Hi, Wi]
     else:
-        binary = np.zeros((1, size, size), np.float32)
+        binary = np.zeros((1, input_height, input_width), np.float32)
     prompt = mirror_prompt(raw.prompt) if flip else raw.prompt
     return {
         "image": torch.from_numpy(normalised),
         "prompt": prompt,
         "gt_present": bool(raw.present),
         "gt_grasps": torch.from_numpy(
-            _move_grasps(raw.target_grasps, matrix, flip, rotation, scale, size)
+            _move_grasps(raw.target_grasps, matrix, flip, rotation, scale, box)
         ),
         "gt_all_grasps": torch.from_numpy(
-            _move_grasps(raw.all_grasps, matrix, flip, rotation, scale, size)
+            _move_grasps(raw.all_grasps, matrix, flip, rotation, scale, box)
         ),
         "gt_instance_masks": torch.from_numpy(np.ascontiguousarray(binary[:-1])),
         "gt_target_mask": torch.from_numpy(np.ascontiguousarray(binary[-1])),

@@ -67,10 +67,6 @@ class MaskGraspConfig:
     # this dataclass does not know is an error (from_dict), never kept silently.
     extra: dict[str, Any] = field(default_factory=dict)
 
-    @property
-    def feature_size(self) -> int:
-        return self.input_size // self.feature_stride
-
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 

@@ -16,18 +16,19 @@ as two ONNX graphs (docs/interfaces.md). Shapes for every tensor: docs/architect
 
 from __future__ import annotations
 
-from typing import Literal, NamedTuple
+from typing import ClassVar, Literal, NamedTuple
 
 import torch
 from torch import nn
 
+from maskgrasp.geometry import FRAME
 from maskgrasp.model.attention import MaskGuidedAttention
 from maskgrasp.model.backbone import TAP_CHANNELS, Backbone
 from maskgrasp.model.config import MaskGraspConfig
-from maskgrasp.model.proposal_head import ProposalHead, cell_centres
+from maskgrasp.model.proposal_head import GRASPABILITY, ProposalHead, cell_centres
 from maskgrasp.model.roi import sample_rectangles
 from maskgrasp.model.scoring_head import ScoringHead
-from maskgrasp.model.segmentation_head import SegmentationHead
+from maskgrasp.model.segmentation_head import SEGMENTATION_STRIDE, SegmentationHead
 from maskgrasp.text import pool_text
 
 Stage = Literal["segmentation", "grasp"]
@@ -44,6 +45,11 @@ GEOMETRY_FEATURES = 7  # x/S, y/S, log w, log h, sin 2a, cos 2a, proposal probab
 
 
 class MaskGrasp(nn.Module):
+    # Every part works on any input height and width (proposals, RoI sampling and the
+    # attention grid follow the feature maps), so a camera frame is served as it is, the
+    # shorter side at S (maskgrasp.geometry.Letterbox); training stays on S x S squares.
+    input_resize: ClassVar[str] = FRAME
+
     def __init__(self, config: MaskGraspConfig):
         super().__init__()
         self.config = config
@@ -137,7 +143,11 @@ class MaskGrasp(nn.Module):
         # the scorer must rank proposals, not move them.
         rects = proposal_rects.detach()
         vision_features = sample_rectangles(
-            proposal_features, rects, config.input_size, config.roi_grid, config.roi_context_scale
+            proposal_features,
+            rects,
+            config.feature_stride,
+            config.roi_grid,
+            config.roi_context_scale,
         )  # [B,M,Cp*G]
         x, y, w, h, angle = rects.unbind(-1)
         geometry = torch.stack(
@@ -158,6 +168,9 @@ class MaskGrasp(nn.Module):
         outputs = {
             "vision_tokens": vision_tokens,
             "proposal_rects": proposal_rects,
+            # Where grasps are likely, on the input's grid: it also tells the decoder that grid
+            # (a camera frame's input need not be square) for its attention map.
+            "proposal_map": torch.sigmoid(dense[:, GRASPABILITY]),  # [B,Hf,Wf]
             "proposal_logits": proposal_logits,
             "proposal_cells": cells,
             "pred_dense": dense,
@@ -172,7 +185,7 @@ class MaskGrasp(nn.Module):
             segmentation_sampled = sample_rectangles(
                 segmentation_features,
                 rects,
-                config.input_size,
+                SEGMENTATION_STRIDE,
                 config.roi_grid,
                 config.roi_context_scale,
             )  # [B,M,Cs*G]
@@ -182,9 +195,9 @@ class MaskGrasp(nn.Module):
         return outputs
 
     def encode_image(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
-        """image [B,3,S,S] -> the text-free tensors `decode` needs."""
+        """image [B,3,Hi,Wi] (S x S in training) -> the text-free tensors `decode` needs."""
         extras = self.encode_image_with_extras(image)
-        keys = ["vision_tokens", "proposal_rects"]
+        keys = ["vision_tokens", "proposal_rects", "proposal_map"]
         if "segmentation_tokens" in extras:
             keys.append("segmentation_tokens")
         return {key: extras[key] for key in keys}
@@ -213,7 +226,8 @@ class MaskGrasp(nn.Module):
             "z_vis": z_vis,
         }
         if not self.training:  # only for visualisation; ~3% of a training step otherwise
-            outputs["pred_attention"] = self.attention_map(rects, scores)
+            grid = image_features["proposal_map"].shape[-2:]
+            outputs["pred_attention"] = self.attention_map(rects, scores, grid[0], grid[1])
         if z_seg is not None:
             outputs["z_seg"] = z_seg
         return outputs
@@ -232,10 +246,13 @@ class MaskGrasp(nn.Module):
         keys = ("pred_rects", "pred_scores", "pred_presence", "pred_attention")
         return {key: outputs[key] for key in keys if key in outputs}
 
-    def attention_map(self, rects: torch.Tensor, scores: torch.Tensor) -> torch.Tensor:
-        """Score-weighted proposal footprint [B,Hf,Wf] in 0..1 (for visualisation)."""
-        size, stride = self.config.feature_size, self.config.feature_stride
-        centres = cell_centres(size, size, stride, rects).reshape(2, size * size)  # [2,Hf*Wf]
+    def attention_map(
+        self, rects: torch.Tensor, scores: torch.Tensor, height: int, width: int
+    ) -> torch.Tensor:
+        """Score-weighted proposal footprint [B,Hf,Wf] in 0..1 on the Hf x Wf proposal grid
+        (for visualisation)."""
+        stride = self.config.feature_stride
+        centres = cell_centres(height, width, stride, rects).reshape(2, height * width)  # [2,Hf*Wf]
         weights = torch.softmax(scores, dim=1)  # [B,M]
         dx = centres[0].view(1, 1, -1) - rects[..., 0:1]  # [B,M,Hf*Wf]
         dy = centres[1].view(1, 1, -1) - rects[..., 1:2]  # [B,M,Hf*Wf]
@@ -243,7 +260,7 @@ class MaskGrasp(nn.Module):
         footprint = torch.exp(-(dx * dx + dy * dy) / (2.0 * sigma * sigma))  # [B,M,Hf*Wf]
         heat = (weights.unsqueeze(-1) * footprint).sum(1)  # [B,Hf*Wf]
         heat = heat / heat.max(dim=1, keepdim=True).values.clamp(min=1e-12)
-        return heat.reshape(-1, size, size)  # [B,Hf,Wf]
+        return heat.reshape(-1, height, width)  # [B,Hf,Wf]
 
     # ----------------------------------------------------------------- both
     def forward(
@@ -269,7 +286,7 @@ class MaskGrasp(nn.Module):
         shifts = range(1, count + 1)
         features: dict[str, torch.Tensor] = {
             key: image_features[key].repeat(count, *[1] * (image_features[key].dim() - 1))
-            for key in ("vision_tokens", "segmentation_tokens", "proposal_rects")
+            for key in ("vision_tokens", "segmentation_tokens", "proposal_rects", "proposal_map")
             if key in image_features
         }  # each [R*B,...]: the batch repeated once per shift
         tokens = torch.cat([text_tokens.roll(shift, 0) for shift in shifts])  # [R*B,K,D]

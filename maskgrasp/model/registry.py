@@ -19,6 +19,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from maskgrasp.geometry import RESIZE_MODES, SQUARE
 from maskgrasp.model.config import MaskGraspConfig
 from maskgrasp.model.maskgrasp import MaskGrasp
 
@@ -96,6 +97,23 @@ def load_checkpoint(
     model.load_state_dict(checkpoint["state_dict"])
     model.eval()
     return model, checkpoint
+
+
+def input_fit(model: nn.Module, recipe: dict[str, Any] | None = None) -> str:
+    """How pictures become this model's input when it is evaluated and served (maskgrasp.geometry
+    RESIZE_MODES; the card's preprocess.resize).
+
+    Training always fits its pictures into the S×S square. Generated scenes are square, where
+    the frame fit (the shorter side at S) gives the same input, so a model trained on them is
+    served by its own fit: FRAME on a model class whose parts take any input height and width
+    (`input_resize = FRAME`: MaskGrasp), else SQUARE. A model trained on an imported folder
+    (`data.path`, whose pictures may be 4:3) is served as it was trained: SQUARE."""
+    own = str(getattr(model, "input_resize", SQUARE))
+    if own not in RESIZE_MODES:
+        raise ValueError(f"{type(model).__name__}.input_resize {own!r} not in {RESIZE_MODES}")
+    if ((recipe or {}).get("data") or {}).get("path"):
+        return SQUARE
+    return own
 
 
 def count_parameters(model: nn.Module) -> dict[str, dict[str, int]]:

@@ -36,16 +36,19 @@ def rectangle_sample_points(
 def sample_rectangles(
     feature_map: torch.Tensor,
     rects: torch.Tensor,
-    input_size: int,
+    stride: int,
     grid: tuple[int, int],
     context_scale: float,
 ) -> torch.Tensor:
-    """Features [B,C,Hf,Wf] inside rectangles [B,M,5] -> [B,M,C*Gw*Gh]."""
-    batch, channels = feature_map.shape[0], feature_map.shape[1]
+    """Features [B,C,Hf,Wf], one cell per `stride` input pixels, inside rectangles [B,M,5] in
+    input pixels -> [B,M,C*Gw*Gh]. The input need not be square (Wf*stride x Hf*stride)."""
+    batch, channels, height, width = feature_map.shape
     num_rects = rects.shape[1]
     points = rectangle_sample_points(rects, grid, context_scale)  # [B,M,G,2]
     # Pixel 0 is the image's left edge, which align_corners=False maps to -1.
-    normalised = points * (2.0 / input_size) - 1.0
+    points_x = points[..., 0] * (2.0 / (width * stride)) - 1.0  # [B,M,G]
+    points_y = points[..., 1] * (2.0 / (height * stride)) - 1.0  # [B,M,G]
+    normalised = torch.stack([points_x, points_y], dim=-1)  # [B,M,G,2]
     sampled = F.grid_sample(
         feature_map, normalised, mode="bilinear", padding_mode="zeros", align_corners=False
     )  # [B,C,M,G]

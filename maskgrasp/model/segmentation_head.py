@@ -16,6 +16,8 @@ from torch import nn
 from maskgrasp.model.config import MaskGraspConfig
 from maskgrasp.model.proposal_head import FeaturePyramidNeck
 
+SEGMENTATION_STRIDE = 8  # F^seg has one cell per 8 input pixels
+
 
 class SegmentationHead(nn.Module):
     def __init__(self, config: MaskGraspConfig, tap_channels: tuple[int, int, int, int]):

@@ -18,7 +18,6 @@ from fastapi.responses import Response
 from PIL import Image
 from starlette.concurrency import run_in_threadpool
 
-from maskgrasp.geometry import Letterbox
 from service import draw
 from service.admission import ticket_of
 from service.engine import Engine, Outcome
@@ -64,9 +63,7 @@ def _flag(name: str, value: str | None) -> bool:
     raise ApiError(422, "validation_error", f"{name} must be true or false")
 
 
-def render(
-    query: GraspQuery, outcome: Outcome, settings: Settings, input_size: int, attention: bool
-) -> bytes:
+def render(query: GraspQuery, outcome: Outcome, settings: Settings, attention: bool) -> bytes:
     """The PNG for one prompt's outcome; runs in a worker thread (decoding and drawing are CPU)."""
     # The engine decoded and checked this image already; its Outcome does not keep the pixels.
     image: Image.Image = decode_image(
@@ -79,8 +76,7 @@ def render(
             raise ApiError(
                 422, "attention_unavailable", "this model does not output an attention map"
             )
-        letterbox = Letterbox.fit(outcome.width, outcome.height, input_size)
-        image = draw.overlay_attention(image, attention_map, letterbox)
+        image = draw.overlay_attention(image, attention_map, outcome.letterbox)
     verdict = "found" if result.found else "not found"
     caption = f"{result.prompt}  ({verdict}, presence {result.presence:.2f})"
     return draw.to_png(draw.draw_grasps(image, result.grasps, caption=caption))
@@ -113,10 +109,7 @@ async def visualize_grasps(
         # Refused before the model runs: no point spending a slot on it.
         raise ApiError(422, "attention_unavailable", "this model does not output an attention map")
     outcome = await engine.run(query, started, ticket_of(request.scope))
-    input_size = pipeline.input_size if pipeline is not None else 0
-    png = await run_in_threadpool(
-        render, query, outcome, engine.settings, input_size, with_attention
-    )
+    png = await run_in_threadpool(render, query, outcome, engine.settings, with_attention)
     result = outcome.results[0]
     headers = {
         "X-Grasp-Count": str(len(result.grasps)),
