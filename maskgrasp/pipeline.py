@@ -94,7 +94,8 @@ class GraspNetwork:
         for index, image in enumerate(images):
             by_shape.setdefault(tuple(image.shape), []).append(index)
         if len(by_shape) == 1:
-            return self._run_stacked(np.stack(list(images)), counts, tokens, mask)
+            stacked = images if isinstance(images, np.ndarray) else np.stack(list(images))
+            return self._run_stacked(stacked, counts, tokens, mask)
         first_row = np.concatenate([[0], np.cumsum(counts)])
         row_order, parts = [], []
         for frames in by_shape.values():
