@@ -189,20 +189,13 @@ def build_int8_folder(
     model: Path, calibration_data: Path, out: Path, options: Int8Options
 ) -> dict[str, Any]:
     """Quantise `model`'s fp32 encoder into the model folder `out`; returns the new card."""
-    card = json.loads((model / "card.json").read_text())
+    card = ModelCard.read(model)
     if out.resolve() != model.resolve():
         if out.exists():
             shutil.rmtree(out)
         shutil.copytree(model, out)
     paths = calibration_images(calibration_data, options.images)
-    preprocess = card["preprocess"]
-    reader = ImageFolderReader(
-        paths,
-        int(card["input_size"]),
-        preprocess["mean"],
-        preprocess["std"],
-        preprocess["resize"],
-    )
+    reader = ImageFolderReader(paths, card.input_size, card.mean, card.std, card.resize)
     with tempfile.TemporaryDirectory() as scratch:
         graph = Path(scratch) / INT8_FILE
         quantize_encoder(out / FP32_FILE, graph, reader, options)

@@ -40,6 +40,7 @@ from torch import nn
 
 from export.graphs import DECODER_OUTPUTS
 from export.parity import check_grasp_network
+from maskgrasp.card import ModelCard
 
 CHECKPOINT_FILE = "checkpoint.pt"
 GRAPH_FILES = ("image_encoder.onnx", "grasp_decoder.onnx")
@@ -136,17 +137,17 @@ def read_back(folder: Path, verify: bool = True) -> dict[str, Any]:
     model.load_state_dict(state)
     parity: dict[str, Any] | None = None
     if verify:
-        output_names = card["outputs"]["grasp_decoder"]
+        typed = ModelCard.read(folder)
         keys = {graph_name: key for key, graph_name in DECODER_OUTPUTS.items()}
         parity = check_grasp_network(
             model,
             folder,
-            list(card["outputs"]["image_encoder"]),
-            [keys[name] for name in output_names],
-            int(card["input_size"]),
-            int(card["text"]["dim"]),
+            list(typed.feature_names),
+            [keys[name] for name in typed.decoder_outputs],
+            typed.input_size,
+            typed.text_dim,
             seed=0,
-            resize=str(card["preprocess"]["resize"]),
+            resize=typed.resize,
         )
     training = card.get("training") or {}
     recipe = training.get("recipe") or {}

@@ -54,10 +54,14 @@ class CheckpointPredictor:
 
         torch = self.torch
         # Pictures of one input shape run together (a frame fit makes shapes differ).
+        boxes = [
+            geometry.Letterbox.fit(
+                raw.image.shape[1], raw.image.shape[0], self.input_size, self.resize
+            )
+            for raw in raws
+        ]
         by_shape: dict[tuple[int, int], list[int]] = {}
-        for row, raw in enumerate(raws):
-            height, width = raw.image.shape[:2]
-            box = geometry.Letterbox.fit(width, height, self.input_size, self.resize)
+        for row, box in enumerate(boxes):
             by_shape.setdefault((box.input_height, box.input_width), []).append(row)
         answers: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
         for rows in by_shape.values():
@@ -69,9 +73,7 @@ class CheckpointPredictor:
                     self.model.encode_image(images), tokens.to(self.device), mask.to(self.device)
                 )
             for index, row in enumerate(rows):
-                height, width = raws[row].image.shape[:2]
-                box = geometry.Letterbox.fit(width, height, self.input_size, self.resize)
-                rects = box.to_original(outputs["pred_rects"][index].double().cpu().numpy())
+                rects = boxes[row].to_original(outputs["pred_rects"][index].double().cpu().numpy())
                 scores = outputs["pred_scores"][index].double().cpu().numpy()
                 answers[row] = (rects, scores, float(outputs["pred_presence"][index]))
         return [answers[row] for row in range(len(raws))]
