@@ -14,7 +14,7 @@ intra_op 2), it measures for each model:
 * trainable / frozen / total parameters (text encoder excluded), GFLOPs per 224 forward
   (FlopCounterMode: a multiply-add is 2 FLOPs), batch-1 median latency of the grasp network in
   PyTorch eager (inference_mode) and in onnxruntime (the exported folder's two graphs, or a
-  fresh export when the manifest gives none, run by maskgrasp.pipeline.GraspNetwork with the
+  fresh export when the manifest gives none, run by maskgrasp.grasp_network.GraspNetwork with the
   service's session settings: spinning off), after warm-up runs.
 
 Sanity rows come with every table: a random grasp anywhere, a random grasp on the target's

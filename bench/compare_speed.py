@@ -1,6 +1,6 @@
 """bench.compare's speed and size of one model: parameters, GFLOPs, batch-1 latency of the grasp
 network in PyTorch eager and in onnxruntime (the exported folder's graphs or a fresh export, run
-by maskgrasp.pipeline.GraspNetwork with the service's session settings).
+by maskgrasp.grasp_network.GraspNetwork with the service's session settings).
 
     from bench.compare_speed import measure_model
     measure_model(model, exported_folder_or_None, runs=50, warmup=10)
@@ -56,8 +56,8 @@ def measure_onnxruntime(
     model: Any, exported: Path | None, image: Any, tokens: Any, mask: Any, runs: int, warmup: int
 ) -> dict[str, Any]:
     from export.pipeline import export_grasp_graphs
+    from maskgrasp.grasp_network import GraspNetwork
     from maskgrasp.model.registry import input_fit
-    from maskgrasp.pipeline import GraspNetwork
     from maskgrasp.sessions import SessionSettings
 
     with tempfile.TemporaryDirectory(prefix="compare-onnx-") as scratch:

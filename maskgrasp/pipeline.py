@@ -33,8 +33,9 @@ import numpy as np
 from numpy.typing import NDArray
 from tokenizers import Tokenizer
 
-from maskgrasp import geometry, imageio
+from maskgrasp import geometry, imageio, vote
 from maskgrasp.card import ModelCard, ModelFolderError
+from maskgrasp.grasp_network import GraspNetwork, open_session
 from maskgrasp.pipeline_types import (
     MODEL,
     POSTPROCESS,
@@ -48,90 +49,17 @@ from maskgrasp.pipeline_types import (
     RawRanking,
     RequestOptions,
 )
-from maskgrasp.preprocess import model_input
-from maskgrasp.sessions import SessionSettings, active_provider, create_session
+from maskgrasp.preprocess import fitted_input, model_input
+from maskgrasp.sessions import SessionSettings, active_provider
 from maskgrasp.timing import median_ms
 
 WARMUP_FRAME = (480, 640)  # a VGA camera frame (rows, columns): the most common request
 
-__all__ = ["GraspPipeline", "ModelFolderError", "Query", "RequestOptions", "STAGES"]
+__all__ = ["GraspNetwork", "GraspPipeline", "ModelFolderError", "Query", "RequestOptions", "STAGES"]
 
 
 def sigmoid(values: NDArray[Any]) -> NDArray[np.float64]:
     return 1.0 / (1.0 + np.exp(-np.asarray(values, dtype=np.float64)))
-
-
-class GraspNetwork:
-    """The two grasp graphs: image encoder (batched over frames), grasp decoder (over rows)."""
-
-    def __init__(
-        self,
-        encoder_path: Path,
-        decoder_path: Path,
-        sessions: SessionSettings | None = None,
-    ) -> None:
-        self.image_encoder = _open(encoder_path, sessions)
-        self.grasp_decoder = _open(decoder_path, sessions)
-        self.feature_names = [value.name for value in self.image_encoder.get_outputs()]
-        self.output_names = [value.name for value in self.grasp_decoder.get_outputs()]
-
-    def run(
-        self,
-        images: Sequence[FloatArray] | FloatArray,
-        prompts_per_image: Sequence[int],
-        tokens: FloatArray,
-        mask: FloatArray,
-    ) -> dict[str, FloatArray]:
-        """images: B frames [3,Hi,Wi] (or one [B,3,Hi,Wi] array); tokens [R,K,D] and mask [R,K]
-        with R = sum(prompts_per_image). Returns the decoder's outputs, [R,...] each.
-
-        Frames of different input shapes (camera frames of other aspect ratios) cannot be
-        stacked: each shape runs on its own and the rows are put back in order; an output
-        whose shape follows the input (the attention map) then comes back as an object array
-        of per-row arrays."""
-        counts = np.asarray(prompts_per_image)
-        by_shape: dict[tuple[int, ...], list[int]] = {}
-        for index, image in enumerate(images):
-            by_shape.setdefault(tuple(image.shape), []).append(index)
-        if len(by_shape) == 1:
-            stacked = images if isinstance(images, np.ndarray) else np.stack(list(images))
-            return self._run_stacked(stacked, counts, tokens, mask)
-        first_row = np.concatenate([[0], np.cumsum(counts)])
-        row_order, parts = [], []
-        for frames in by_shape.values():
-            rows = np.concatenate([np.arange(first_row[i], first_row[i + 1]) for i in frames])
-            row_order.append(rows)
-            stacked = np.stack([images[i] for i in frames])
-            parts.append(self._run_stacked(stacked, counts[frames], tokens[rows], mask[rows]))
-        inverse = np.argsort(np.concatenate(row_order))
-        merged = {}
-        for name in self.output_names:
-            values = [part[name] for part in parts]
-            if len({value.shape[1:] for value in values}) == 1:
-                merged[name] = np.concatenate(values)[inverse]
-            else:
-                ragged = np.empty(len(inverse), dtype=object)
-                ragged[:] = [row for value in values for row in value]
-                merged[name] = ragged[inverse]
-        return merged
-
-    def _run_stacked(
-        self, images: FloatArray, counts: NDArray[Any], tokens: FloatArray, mask: FloatArray
-    ) -> dict[str, FloatArray]:
-        """images [B,3,Hi,Wi] of one shape, rows of prompts per image `counts`."""
-        features = self.image_encoder.run(self.feature_names, {"image": images})
-        repeated = [np.repeat(feature, counts, axis=0) for feature in features]  # [R,...]
-        inputs = dict(zip(self.feature_names, repeated, strict=True))
-        inputs["text_tokens"], inputs["text_mask"] = tokens, mask
-        values = self.grasp_decoder.run(self.output_names, inputs)
-        return dict(zip(self.output_names, values, strict=True))
-
-
-def _open(path: Path, sessions: SessionSettings | None) -> Any:
-    try:
-        return create_session(path, sessions)
-    except Exception as error:  # onnxruntime raises its own untyped errors
-        raise ModelFolderError(f"onnxruntime cannot load {path}: {error}") from error
 
 
 class GraspPipeline:
@@ -168,7 +96,7 @@ class GraspPipeline:
         )
         self.image_encoder = self.network.image_encoder
         self.grasp_decoder = self.network.grasp_decoder
-        self.text_encoder = _open(self.folder / card.graphs["text_encoder"], self.sessions)
+        self.text_encoder = open_session(self.folder / card.graphs["text_encoder"], self.sessions)
         self.provider = active_provider(self.image_encoder)
         self._check_graph_names()
         # Card order, which the graph's own order must match by name (checked above).
@@ -199,14 +127,21 @@ class GraspPipeline:
 
     # --- decode --------------------------------------------------------------------------------
 
-    def prepare(self, image: NDArray[np.uint8]) -> Frame:
-        """Upright RGB uint8 [H,W,3] → the model input, resampled as in training."""
+    def prepare(self, image: NDArray[np.uint8], votes: int = 1) -> Frame:
+        """Upright RGB uint8 [H,W,3] → the model input, resampled as in training; with `votes`
+        > 1 also the shift vote's other copies (maskgrasp.vote)."""
         tensor, box = model_input(image, self.input_size, self.mean, self.std, self.card.resize)
-        return Frame(tensor[0], box, box.width, box.height)
+        shifted = [
+            (fitted_input(image, copy, self.mean, self.std)[0], copy)
+            for copy in vote.shifted_letterboxes(box, votes)[1:]
+        ]
+        return Frame(tensor[0], box, box.width, box.height, shifted)
 
-    def frame_from_bytes(self, data: bytes, header: imageio.ImageHeader | None = None) -> Frame:
+    def frame_from_bytes(
+        self, data: bytes, header: imageio.ImageHeader | None = None, votes: int = 1
+    ) -> Frame:
         """Encoded picture → Frame (maskgrasp.imageio; raises imageio.ImageDecodeError)."""
-        return self.prepare(imageio.decode(data, header))
+        return self.prepare(imageio.decode(data, header), votes)
 
     # --- text ----------------------------------------------------------------------------------
 
@@ -283,11 +218,62 @@ class GraspPipeline:
         letterbox: geometry.Letterbox,
         prompt: str,
         options: RequestOptions,
+        shifted_rows: Sequence[tuple[int, geometry.Letterbox]] = (),
     ) -> PromptResult:
-        """Calibrate, map to the original image, drop non-executable grasps, NMS, top_k."""
+        """Calibrate, map to the original image, drop non-executable grasps, NMS, top_k.
+
+        `shifted_rows`: a shift vote's other copies of this prompt (row, letterbox); the
+        copies' grasps are then ranked by their consensus (maskgrasp.vote) and presence is
+        their mean logit. Candidates, raw ranking and attention are the plain copy's."""
         calibration = self.calibration
-        presence = float(sigmoid(outputs["presence"][row] / calibration.presence_temperature))
-        scores = sigmoid(outputs["scores"][row] / calibration.score_temperature)  # [M]
+        presence_logit = outputs["presence"][row]
+        if shifted_rows:
+            rows = [row, *(shifted_row for shifted_row, _ in shifted_rows)]
+            presence_logit = np.mean([outputs["presence"][each] for each in rows])
+        presence = float(sigmoid(presence_logit / calibration.presence_temperature))
+        grasps, scores, raw, candidates, dropped = self._executable(
+            outputs, row, letterbox, options
+        )
+        if shifted_rows:
+            copies = [(grasps, scores)] + [
+                self._executable(outputs, each, box, options)[:2] for each, box in shifted_rows
+            ]
+            grasps, scores = vote.consensus(copies, options.top_k)
+        found = presence >= self.presence_threshold
+        if found and len(grasps) and options.top_k > 0:
+            kept = geometry.rotated_nms(
+                grasps, scores, iou_threshold=options.nms_iou, max_keep=options.top_k
+            )
+        else:
+            # "Not in this scene": below the presence threshold no grasp is offered.
+            kept = np.zeros(0, dtype=np.int64)
+        grasps, scores = grasps[kept], scores[kept]
+        attention = outputs.get("attention")
+        return PromptResult(
+            prompt=prompt,
+            found=found,
+            presence=presence,
+            grasps=grasps,
+            scores=scores,
+            corners=geometry.corners(grasps) if len(grasps) else np.zeros((0, 4, 2)),
+            dropped_by_gripper_limits=dropped,
+            candidates=candidates,
+            poses=options.poses(grasps) if options.poses is not None else None,
+            attention=attention[row] if attention is not None else None,
+            raw=raw,
+        )
+
+    def _executable(
+        self,
+        outputs: dict[str, FloatArray],
+        row: int,
+        letterbox: geometry.Letterbox,
+        options: RequestOptions,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], RawRanking | None, int, int]:
+        """One row's grasps in original pixels that are inside the picture and executable,
+        their calibrated scores, the raw ranking (options.raw), the count inside and the
+        count dropped by gripper limits."""
+        scores = sigmoid(outputs["scores"][row] / self.calibration.score_temperature)  # [M]
         all_rects = letterbox.to_original(outputs["rects"][row])  # [M,5]
         raw = None
         if options.raw:
@@ -306,30 +292,8 @@ class GraspPipeline:
         )
         if options.gripper_filter is not None and len(grasps):
             executable &= options.gripper_filter(grasps)
-        grasps, scores = grasps[executable], scores[executable]
-        found = presence >= self.presence_threshold
-        if found and len(grasps) and options.top_k > 0:
-            kept = geometry.rotated_nms(
-                grasps, scores, iou_threshold=options.nms_iou, max_keep=options.top_k
-            )
-        else:
-            # "Not in this scene": below the presence threshold no grasp is offered.
-            kept = np.zeros(0, dtype=np.int64)
-        grasps, scores = grasps[kept], scores[kept]
-        attention = outputs.get("attention")
-        return PromptResult(
-            prompt=prompt,
-            found=found,
-            presence=presence,
-            grasps=grasps,
-            scores=scores,
-            corners=geometry.corners(grasps) if len(grasps) else np.zeros((0, 4, 2)),
-            dropped_by_gripper_limits=int(candidates - int(executable.sum())),
-            candidates=candidates,
-            poses=options.poses(grasps) if options.poses is not None else None,
-            attention=attention[row] if attention is not None else None,
-            raw=raw,
-        )
+        dropped = int(candidates - int(executable.sum()))
+        return grasps[executable], scores[executable], raw, candidates, dropped
 
     # --- the whole pipeline --------------------------------------------------------------------
 
@@ -350,14 +314,20 @@ class GraspPipeline:
 
         (The service postprocesses one batch in another thread while the next batch runs.)"""
         started = time.perf_counter()
-        embeddings: list[FloatArray] = []
         for query in queries:
             if query.embeddings is None:
                 query.embeddings = self.text_embeddings(query.prompts, cache)[0]
-            embeddings.extend(query.embeddings)
         text_done = time.perf_counter()
-        images = [query.frame.model_input for query in queries]  # B x [3,Hi,Wi]
-        outputs = self.grasp_network(images, [len(query.prompts) for query in queries], embeddings)
+        # Every copy of every frame (one, or a shift vote's K), each with its query's prompts.
+        images: list[FloatArray] = []  # B x [3,Hi,Wi]
+        counts: list[int] = []
+        embeddings: list[FloatArray] = []
+        for query in queries:
+            for copy, _ in query.frame.copies():
+                images.append(copy)
+                counts.append(len(query.prompts))
+                embeddings.extend(query.embeddings or [])
+        outputs = self.grasp_network(images, counts, embeddings)
         timing = {
             TEXT: (text_done - started) * 1000.0,
             MODEL: (time.perf_counter() - text_done) * 1000.0,
@@ -371,14 +341,20 @@ class GraspPipeline:
         to `timing`)."""
         started = time.perf_counter()
         answers: list[list[PromptResult]] = []
-        row = 0
+        first = 0  # the query's first row: its prompts on copy 0, then on each shifted copy
         for query in queries:
+            count, frame = len(query.prompts), query.frame
             results = []
-            for prompt in query.prompts:
+            for index, prompt in enumerate(query.prompts):
+                shifted = [
+                    (first + copy * count + index, box)
+                    for copy, (_, box) in enumerate(frame.shifted, start=1)
+                ]
+                row = first + index
                 results.append(
-                    self.postprocess(outputs, row, query.frame.letterbox, prompt, query.options)
+                    self.postprocess(outputs, row, frame.letterbox, prompt, query.options, shifted)
                 )
-                row += 1
+            first += count * frame.votes
             answers.append(results)
         timing[POSTPROCESS] = (time.perf_counter() - started) * 1000.0
         return answers

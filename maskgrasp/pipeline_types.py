@@ -1,8 +1,9 @@
 """What goes into the inference pipeline (maskgrasp.pipeline) and what comes out of it.
 
-A `Query` is one prepared `Frame` with its prompts and `RequestOptions`; `run` answers each
-prompt with a `PromptResult` (and, when asked, its `RawRanking` for evaluation). The stage
-names here are the keys of every timing_ms answer and metric.
+A `Query` is one prepared `Frame` (with its shift vote's copies, if any) with its prompts and
+`RequestOptions`; `run` answers each prompt with a `PromptResult` (and, when asked, its
+`RawRanking` for evaluation). The stage names here are the keys of every timing_ms answer and
+metric.
 """
 
 from __future__ import annotations
@@ -38,6 +39,16 @@ class Frame:
     letterbox: geometry.Letterbox  # maps model-input pixels back to the original picture
     width: int
     height: int
+    # A shift vote's other copies (maskgrasp.vote): each input [3,Hi,Wi] with its letterbox.
+    shifted: list[tuple[FloatArray, geometry.Letterbox]] = field(default_factory=list)
+
+    @property
+    def votes(self) -> int:
+        return 1 + len(self.shifted)
+
+    def copies(self) -> list[tuple[FloatArray, geometry.Letterbox]]:
+        """Every input the model runs on for this frame, the plain one first."""
+        return [(self.model_input, self.letterbox), *self.shifted]
 
 
 @dataclass

@@ -119,12 +119,20 @@ def model_input(
     `normalise_uint8`."""
     height, width = image.shape[:2]
     box = Letterbox.fit(width, height, size, resize)
-    matrix = letterbox_matrix(box, width, height)
+    return fitted_input(image, box, mean, std), box
+
+
+def fitted_input(
+    image: NDArray[Any], box: Letterbox, mean: NDArray[Any], std: NDArray[Any]
+) -> FloatArray:
+    """RGB [H,W,3] → [1,3,Hi,Wi] float32 through a given letterbox of the picture (`model_input`'s
+    own, or one whose pad is shifted: maskgrasp.vote)."""
+    matrix = letterbox_matrix(box, image.shape[1], image.shape[0])
     if image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3:
         warped = _warp(image, matrix, box.input_width, box.input_height)  # [Hi,Wi,3]
-        return normalise_uint8(warped, mean, std)[None], box
+        return normalise_uint8(warped, mean, std)[None]
     pixels = warp_image(image, matrix, box.input_width, box.input_height)
-    return normalise(pixels, mean, std)[None], box  # [1,3,Hi,Wi]
+    return normalise(pixels, mean, std)[None]  # [1,3,Hi,Wi]
 
 
 if __name__ == "__main__":
