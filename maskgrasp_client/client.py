@@ -105,6 +105,7 @@ def prepare_grasp_request(
     prompt: str | Sequence[str],
     *,
     top_k: int | None = None,
+    votes: int | None = None,
     depth: ImageInput | None = None,
     intrinsics: Intrinsics | None = None,
     max_opening_px: float | None = None,
@@ -118,6 +119,7 @@ def prepare_grasp_request(
 
     `intrinsics` is `{"fx", "fy", "cx", "cy"[, "depth_scale"]}` or `(fx, fy, cx, cy)`, in
     original-image pixels; `depth` an aligned depth image (array in metres or a 16-bit PNG).
+    `votes` asks for the shift vote (the service's default otherwise: 1, no vote).
     """
     image_bytes, image_name, image_type = encode_image(image, image_format)
     prompts = [prompt] if isinstance(prompt, str) else list(prompt)
@@ -125,6 +127,7 @@ def prepare_grasp_request(
         raise ValueError("give at least one prompt")
     options: dict[str, Any] = {
         "top_k": top_k,
+        "votes": votes,
         "max_opening_px": max_opening_px,
         "min_jaw_px": min_jaw_px,
         "max_opening_m": max_opening_m,

@@ -236,7 +236,7 @@ class Engine:
             except depth.DepthError as error:
                 raise ApiError(error.status_code, error.code, error.message) from None
             options.gripper_filter, options.poses = added.gripper_filter, added.poses
-        frame = pipeline.prepare(image)
+        frame = pipeline.prepare(image, query.votes)
         decoded = time.perf_counter()
         try:
             embeddings, cached = pipeline.text_embeddings(query.prompts, self.cache)

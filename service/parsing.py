@@ -3,7 +3,8 @@
 One route takes both encodings, so it parses the body itself (FastAPI's own parameters cannot
 express "either"); the OpenAPI request body is written out in service/request_schema.py. Field rules
 are the same for both: prompts non-empty, at most MASKGRASP_MAX_PROMPT_CHARS characters and no
-control characters; top_k in 1..MASKGRASP_MAX_TOP_K; gripper limits positive and finite.
+control characters; top_k in 1..MASKGRASP_MAX_TOP_K, votes in 1..MASKGRASP_MAX_VOTES; gripper
+limits positive and finite.
 Also used by the visualize router: ``query = await parse_grasp_request(request, settings)``.
 """
 
@@ -27,7 +28,8 @@ from service.settings import Settings
 
 INTRINSIC_FIELDS = ("fx", "fy", "cx", "cy", "depth_scale")
 NUMBER_FIELDS = ("max_opening_px", "min_jaw_px", "max_opening_m", *INTRINSIC_FIELDS)
-MULTIPART_FIELDS = {"image", "prompt", "prompts", "top_k", "depth", *NUMBER_FIELDS}
+COUNT_FIELDS = ("top_k", "votes")
+MULTIPART_FIELDS = {"image", "prompt", "prompts", "depth", *COUNT_FIELDS, *NUMBER_FIELDS}
 # Python refuses to turn longer digit strings into an int (a quadratic-time guard).
 MAX_INTEGER_DIGITS = 4300
 
@@ -54,6 +56,7 @@ class GraspQuery:
     prompts: list[str]
     multi: bool
     top_k: int
+    votes: int = 1  # the shift vote's copies (maskgrasp.vote)
     max_opening_px: float | None = None
     min_jaw_px: float | None = None
     max_opening_m: float | None = None
@@ -95,17 +98,18 @@ def check_prompts(
     return [check_prompt(prompt, settings) for prompt in raw], multi
 
 
-def check_top_k(value: Any, settings: Settings) -> int:
+def check_count(name: str, value: Any, default: int, maximum: int) -> int:
+    """An integer field in 1..maximum (`top_k`, `votes`); left out: `default` (capped)."""
     if value is None or value == "":
-        return min(settings.default_top_k, settings.max_top_k)
+        return min(default, maximum)
     if isinstance(value, bool):
-        raise invalid("top_k must be an integer")
+        raise invalid(f"{name} must be an integer")
     try:
         number = int(value) if isinstance(value, int) else int(str(value).strip())
     except ValueError:
-        raise invalid("top_k must be an integer") from None
-    if not 1 <= number <= settings.max_top_k:
-        raise invalid(f"top_k must be between 1 and {settings.max_top_k}")
+        raise invalid(f"{name} must be an integer") from None
+    if not 1 <= number <= maximum:
+        raise invalid(f"{name} must be between 1 and {maximum}")
     return number
 
 
@@ -146,7 +150,8 @@ def build_query(
         image_bytes=image_bytes,
         prompts=prompts,
         multi=multi,
-        top_k=check_top_k(values.get("top_k"), settings),
+        top_k=check_count("top_k", values.get("top_k"), settings.default_top_k, settings.max_top_k),
+        votes=check_count("votes", values.get("votes"), settings.default_votes, settings.max_votes),
         max_opening_px=numbers["max_opening_px"],
         min_jaw_px=numbers["min_jaw_px"],
         max_opening_m=numbers["max_opening_m"],
@@ -179,7 +184,7 @@ async def parse_multipart(request: Request, settings: Settings) -> GraspQuery:
     single = [value for value in form.getlist("prompt")]
     depth = form.get("depth")
     depth_bytes = await _file_bytes(depth, "depth") if depth not in (None, "") else None
-    values = {name: form.get(name) for name in NUMBER_FIELDS + ("top_k",)}
+    values = {name: form.get(name) for name in NUMBER_FIELDS + COUNT_FIELDS}
     for name, value in values.items():
         if value is not None and not isinstance(value, str):
             raise invalid(f"`{name}` must be a plain field, not a file")
@@ -216,7 +221,7 @@ def query_from_json(body: bytes, settings: Settings) -> GraspQuery:
     image_bytes = decode_base64_image(parsed.image)
     depth_bytes = decode_base64_image(parsed.depth) if parsed.depth is not None else None
     single = [parsed.prompt] if parsed.prompt is not None else []
-    values = parsed.model_dump(include={"top_k", *NUMBER_FIELDS})
+    values = parsed.model_dump(include={*COUNT_FIELDS, *NUMBER_FIELDS})
     query = build_query(image_bytes, single, parsed.prompts, values, depth_bytes, settings)
     query.attention = parsed.attention
     return query

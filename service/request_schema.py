@@ -53,6 +53,14 @@ def _limits(settings: Settings) -> dict[str, dict[str, Any]]:
             "maximum": settings.max_top_k,
             "description": f"grasps per prompt after NMS (default {settings.default_top_k})",
         },
+        "votes": {
+            "type": "integer",
+            "minimum": 1,
+            "maximum": settings.max_votes,
+            "description": "shift vote: answer from this many copies of the input shifted by a "
+            "few pixels, the grasp most of them rank high first; steadier top-1, about `votes` "
+            f"times the model's work (default {settings.default_votes})",
+        },
         "max_opening_px": {
             "type": "number",
             "exclusiveMinimum": 0,

@@ -58,6 +58,11 @@ class GraspJsonRequest(BaseModel):
     top_k: JsonInteger | None = Field(
         default=None, strict=True, description="grasps per prompt after NMS (default 5)"
     )
+    votes: JsonInteger | None = Field(
+        default=None,
+        strict=True,
+        description="shift vote: answer from this many shifted copies of the input (default 1)",
+    )
     max_opening_px: FiniteFloat | None = Field(
         default=None, description="drop grasps wider than this"
     )

@@ -17,6 +17,7 @@ from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from maskgrasp.sessions import default_intra_op_threads
+from maskgrasp.vote import MAX_VOTES
 
 
 class Settings(BaseSettings):
@@ -72,6 +73,9 @@ class Settings(BaseSettings):
     max_prompts: int = Field(default=16, ge=1, description="prompts per request")
     default_top_k: int = Field(default=5, ge=1)
     max_top_k: int = Field(default=50, ge=1)
+    # The shift vote (maskgrasp.vote): K copies of the input, about K times the model's work.
+    default_votes: int = Field(default=1, ge=1, le=MAX_VOTES, description="copies per request")
+    max_votes: int = Field(default=MAX_VOTES, ge=1, le=MAX_VOTES)
     nms_iou: float = Field(default=0.3, gt=0.0, le=1.0)
     request_timeout_s: float = Field(default=30.0, gt=0.0, description="answer 504 after this long")
 

@@ -84,6 +84,19 @@ def test_grasp_from_path_bytes_and_array(server: LiveServer, tmp_path: Path) -> 
     assert from_bytes.text_cached is True  # second time the prompt is seen
 
 
+def test_votes_reach_the_service(server: LiveServer) -> None:
+    """`votes` as a form field and in JSON: the same voted answer either way, and 422 beyond
+    the service's maximum."""
+    with GraspClient(server.base_url) as client:
+        voted = client.grasp(SCENE, "pick up the red block", top_k=3, votes=4)
+        as_json = client.grasp(SCENE, "pick up the red block", top_k=3, votes=4, encoding="json")
+        with pytest.raises(GraspError) as refused:
+            client.grasp(SCENE, "pick up the red block", votes=9)
+    check_result(voted, 96, 72)
+    assert voted.grasps == as_json.grasps
+    assert (refused.value.status, refused.value.code) == (422, "validation_error")
+
+
 def test_several_prompts_and_gripper_limits(server: LiveServer) -> None:
     prompts = ["the red block", "the blue box", "something green"]
     with GraspClient(server.base_url) as client:

@@ -136,6 +136,8 @@ VALID: list[tuple[str, Callable[[], dict[str, Any]], tuple[int, int]]] = [
     ("top_k_1", lambda: multipart(PNG, fields={"top_k": 1}), (96, 72)),
     ("top_k_max_50", lambda: multipart(PNG, fields={"top_k": 50}), (96, 72)),
     ("top_k_empty_means_default", lambda: multipart(PNG, fields={"top_k": ""}), (96, 72)),
+    ("votes_4", lambda: multipart(PNG, fields={"votes": 4}), (96, 72)),
+    ("votes_max_8_json", lambda: json_body(votes=8), (96, 72)),
     ("unknown_extra_field_ignored", lambda: multipart(PNG, fields={"colour": "blue"}), (96, 72)),
     ("json_plain", lambda: json_body(), (96, 72)),
     (
@@ -326,6 +328,10 @@ INVALID: list[tuple[str, Callable[[], dict[str, Any]], int, str | None]] = [
     ("top_k_negative", lambda: multipart(PNG, fields={"top_k": -3}), 422, "validation_error"),
     ("top_k_float", lambda: multipart(PNG, fields={"top_k": "2.5"}), 422, "validation_error"),
     ("top_k_word", lambda: multipart(PNG, fields={"top_k": "three"}), 422, "validation_error"),
+    ("votes_zero", lambda: multipart(PNG, fields={"votes": 0}), 422, "validation_error"),
+    ("votes_9", lambda: multipart(PNG, fields={"votes": 9}), 422, "validation_error"),
+    ("votes_json_true", lambda: json_body(votes=True), 422, "validation_error"),
+    ("votes_json_float", lambda: json_body(votes=2.5), 422, "validation_error"),
     (
         "top_k_5000_digits",
         lambda: multipart(PNG, fields={"top_k": "9" * 5000}),
