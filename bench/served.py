@@ -68,8 +68,9 @@ class ServedModel:
             f"text encoder {text.get('precision', 'fp32')})"
         )
 
-    def answer(self, image_bytes: bytes, prompts: Sequence[str]) -> list[Answer]:
-        frame = self.pipeline.frame_from_bytes(image_bytes)
+    def answer(self, image_bytes: bytes, prompts: Sequence[str], votes: int = 1) -> list[Answer]:
+        """Each prompt's top-1 (the service's answer with top_k 1, `votes` as a request's)."""
+        frame = self.pipeline.frame_from_bytes(image_bytes, votes=votes)
         query = Query(frame, list(prompts), RequestOptions(top_k=1))
         [results], _ = self.pipeline.run([query], self.cache)
         answers = []

@@ -103,8 +103,15 @@ def test_summary_counts_present_prompts_only_for_agreement() -> None:
     assert summary["presence_agree"]["rate"] == pytest.approx(2 / 4)
 
 
-def test_identity_frame_agrees_everywhere(tiny_model_dir: Path, tiny_benchmark: Path) -> None:
-    report = sampling.run(tiny_model_dir, tiny_benchmark, limit=8, spec=IDENTITY)
+@pytest.mark.parametrize("votes", [1, 3])
+def test_identity_frame_agrees_everywhere(
+    tiny_model_dir: Path, tiny_benchmark: Path, votes: int
+) -> None:
+    """The same picture sent twice gets the same answer, with or without the shift vote."""
+    report = sampling.run(tiny_model_dir, tiny_benchmark, limit=8, spec=IDENTITY, votes=votes)
+    assert report["votes"] == votes
+    report.update(generated_by="python -m bench.sampling", date="today")
+    assert ("`votes = 3`" in sampling.render_section(report)) == (votes == 3)
     for split in ("seen", "unseen", "all"):
         summary = report["splits"][split]
         assert summary["n_present"] > 0

@@ -187,6 +187,7 @@ def test_pipeline_and_runtime_cli_run_without_torch(tiny_model_dir: Path) -> Non
         "assert 'torch' not in sys.modules\n"
         "print('grasps', len(result.grasps))\n"
         f"main([{str(tiny_model_dir)!r}, 'a mug'])\n"
+        f"main([{str(tiny_model_dir)!r}, 'a mug', '--votes', '1,3', '--repeats', '2'])\n"
         "assert 'torch' not in sys.modules\n"
     )
     completed = subprocess.run(
@@ -194,6 +195,7 @@ def test_pipeline_and_runtime_cli_run_without_torch(tiny_model_dir: Path) -> Non
     )
     assert completed.returncode == 0, completed.stderr
     assert "grasps" in completed.stdout and "found=" in completed.stdout
+    assert "votes 3: model" in completed.stdout and "(votes 3)" in completed.stdout
 
 
 def test_frames_batched_together_equal_each_frame_alone(tiny_model_dir: Path) -> None:
