@@ -122,6 +122,7 @@ class GraspResult:
     timing_ms: dict[str, float]
     multi_prompt: bool
     raw: dict[str, Any] = field(compare=False, repr=False)
+    votes: int = 1  # copies of the input the service voted over (1: no vote)
 
     @property
     def found(self) -> bool:
@@ -160,6 +161,7 @@ class GraspResult:
             image_width=int(image["width"]),
             image_height=int(image["height"]),
             presence_threshold=float(data.get("presence_threshold", 0.5)),
+            votes=int(data.get("votes", 1)),
             results=results,
             timing_ms=timing,
             multi_prompt=multi_prompt,

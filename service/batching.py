@@ -45,6 +45,7 @@ class Outcome:
     timing_ms: dict[str, float]
     attention: list[np.ndarray | None] = field(default_factory=list)  # [Hf,Wf] per prompt
     batch_size: int = 1
+    votes: int = 1  # copies of the input the answer was voted over (maskgrasp.vote)
 
 
 @dataclass

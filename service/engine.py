@@ -391,6 +391,7 @@ class Engine:
                 },
                 attention=[result.attention for result in results],
                 batch_size=len(jobs),
+                votes=job.query.frame.votes,
             )
             for job, results in zip(jobs, answers, strict=True)
         ]

@@ -116,7 +116,10 @@ class Pose(BaseModel):
 
 class Grasp(BaseModel):
     rank: int = Field(description="1 = best")
-    score: float = Field(description="calibrated probability that this grasp succeeds, 0..1")
+    score: float = Field(
+        description="calibrated probability that this grasp succeeds, 0..1 (voted: its mean "
+        "over the copies, a copy without a matching grasp counting 0)"
+    )
     center: Point = Field(description=CONVENTION)
     width: float = Field(description="opening: distance between the fingers, pixels")
     height: float = Field(description="jaw size: extent of each finger, pixels")
@@ -166,6 +169,7 @@ class GraspResponse(PromptAnswer):
     model: ModelRef
     image: ImageSize
     presence_threshold: float
+    votes: int = Field(description="copies of the input the answer was voted over (1: no vote)")
     timing_ms: Timing
 
 
@@ -176,5 +180,6 @@ class MultiGraspResponse(BaseModel):
     model: ModelRef
     image: ImageSize
     presence_threshold: float
+    votes: int = Field(description="copies of the input the answer was voted over (1: no vote)")
     results: list[PromptAnswer]
     timing_ms: Timing

@@ -94,6 +94,7 @@ def test_votes_reach_the_service(server: LiveServer) -> None:
             client.grasp(SCENE, "pick up the red block", votes=9)
     check_result(voted, 96, 72)
     assert voted.grasps == as_json.grasps
+    assert voted.votes == as_json.votes == 4
     assert (refused.value.status, refused.value.code) == (422, "validation_error")
 
 

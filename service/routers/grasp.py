@@ -106,6 +106,7 @@ def response_json(
         },
         "image": {"width": outcome.width, "height": outcome.height},
         "presence_threshold": pipeline.presence_threshold if pipeline else 0.5,
+        "votes": outcome.votes,
     }
     if multi:
         body["results"] = answers
