@@ -237,6 +237,7 @@ class Engine:
                 raise ApiError(error.status_code, error.code, error.message) from None
             options.gripper_filter, options.poses = added.gripper_filter, added.poses
         frame = pipeline.prepare(image, query.votes)
+        self.metrics.model_inputs.inc(frame.votes)
         decoded = time.perf_counter()
         try:
             embeddings, cached = pipeline.text_embeddings(query.prompts, self.cache)

@@ -1,7 +1,7 @@
 """Prometheus metrics of one app instance (its own registry, so several apps can coexist).
 
 Requests by route and status, request and per-stage latency histograms, text-cache hits and
-misses, in-flight requests, queued inferences, rejections by reason and readiness. Served by
+misses, model inputs (the shift vote's copies count), in-flight requests, queued inferences, rejections by reason and readiness. Served by
 service/routers/metrics.py at ``GET /metrics``.
 """
 
@@ -47,6 +47,11 @@ class ServiceMetrics:
         self.cache_misses = Counter(
             "maskgrasp_text_cache_misses",
             "Prompts that ran the text encoder",
+            registry=self.registry,
+        )
+        self.model_inputs = Counter(
+            "maskgrasp_model_inputs",
+            "Image-encoder inputs prepared for requests: one per picture, K for votes = K",
             registry=self.registry,
         )
         self.in_flight = Gauge(

@@ -87,6 +87,15 @@ def test_grasp_from_path_bytes_and_array(server: LiveServer, tmp_path: Path) -> 
 def test_votes_reach_the_service(server: LiveServer) -> None:
     """`votes` as a form field and in JSON: the same voted answer either way, and 422 beyond
     the service's maximum."""
+
+    def model_inputs() -> float:
+        text = httpx.get(f"{server.base_url}/metrics").text
+        (line,) = [
+            row for row in text.splitlines() if row.startswith("maskgrasp_model_inputs_total")
+        ]
+        return float(line.split()[-1])
+
+    before = model_inputs()
     with GraspClient(server.base_url) as client:
         voted = client.grasp(SCENE, "pick up the red block", top_k=3, votes=4)
         as_json = client.grasp(SCENE, "pick up the red block", top_k=3, votes=4, encoding="json")
@@ -95,6 +104,7 @@ def test_votes_reach_the_service(server: LiveServer) -> None:
     check_result(voted, 96, 72)
     assert voted.grasps == as_json.grasps
     assert voted.votes == as_json.votes == 4
+    assert model_inputs() == before + 8  # 4 copies each; the refused request prepared none
     assert (refused.value.status, refused.value.code) == (422, "validation_error")
 
 
