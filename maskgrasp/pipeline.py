@@ -7,10 +7,11 @@ the benches and the runtime CLI. The stages, each written once:
     decode       bytes → upright RGB (maskgrasp.imageio) → the model input (maskgrasp.preprocess:
                  the S×S letterbox, or for a "frame" card the shorter side at S)
     text         token embeddings per prompt (a cache, e.g. the service's, or the text encoder)
-    model        image encoder once per frame (batched over frames of one input shape), grasp
+    model        image encoder once per frame (batched over frames of one input shape; a
+                 request with votes = K adds K − 1 shifted copies, maskgrasp.vote), grasp
                  decoder once per frame × prompt row (batched over all rows)
     postprocess  calibration, back to original pixels, outside-image filter, gripper limits,
-                 rotated NMS, top_k; then the request's pose function, if any
+                 (the copies' consensus), rotated NMS, top_k; then the request's pose function
 
     pipeline = GraspPipeline("models/default")
     frame = pipeline.frame_from_bytes(jpeg_bytes)
