@@ -21,9 +21,10 @@ so a prompt the model calls absent still has an answer to compare.
 
 --limit takes the first N prompts of each split (present and absent); the folder holds seen/
 and unseen/. --votes K sends every picture, the reference too, with the request option `votes`
-(the shift vote, maskgrasp.vote). --resized, --frame-width, --frame-height and --jpeg-quality (0: PNG) change the
-frame, to tell its causes apart; --markdown writes the "sampling" section of docs/results.md
-(bench.results_sections), --from-json renders one from a written report without running.
+(the shift vote, maskgrasp.vote). --resized, --frame-width, --frame-height and --jpeg-quality
+(0: PNG) change the frame, to tell its causes apart; --markdown writes the "sampling" section of
+docs/results.md (bench.results_sections), --from-json renders one from a written report without
+running.
 """
 
 from __future__ import annotations

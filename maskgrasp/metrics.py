@@ -19,6 +19,7 @@ from maskgrasp.geometry import rotated_iou
 __all__ = [
     "bootstrap_interval",
     "grasp_iou",
+    "grasp_matches",
     "grasp_success",
     "harmonic_mean",
     "top_k_success",
@@ -50,6 +51,26 @@ def grasp_iou(pred: ArrayLike, gts: ArrayLike) -> NDArray[np.float64]:
     return rotated_iou(_as_ours(pred_labels)[0], _as_ours(gt_labels))
 
 
+def grasp_matches(
+    pred: ArrayLike,
+    gts: ArrayLike,
+    iou_threshold: float = 0.25,
+    angle_threshold_deg: float = 30.0,
+) -> NDArray[np.bool_]:
+    """Which of `gts` (N, 5) `pred` (5,) matches: angle ≤ 30° and IoU > 0.25 → (N,)."""
+    pred_labels, gt_labels = _labels(pred), _labels(gts)
+    result = np.zeros(len(gt_labels), dtype=bool)
+    if len(gt_labels) == 0:
+        return result
+    # Angles in degrees, compared modulo 180°: exact at the 30° boundary for integer labels.
+    difference = np.abs(np.mod(gt_labels[:, 4] - pred_labels[0, 4] + 90.0, 180.0) - 90.0)
+    close = np.nonzero(difference <= angle_threshold_deg)[0]
+    if len(close):
+        overlaps = rotated_iou(_as_ours(pred_labels)[0], _as_ours(gt_labels[close]))
+        result[close] = overlaps > iou_threshold
+    return result
+
+
 def grasp_success(
     pred: ArrayLike,
     gts: ArrayLike,
@@ -57,16 +78,7 @@ def grasp_success(
     angle_threshold_deg: float = 30.0,
 ) -> bool:
     """Whether `pred` (5,) matches at least one of `gts` (N, 5): angle ≤ 30° and IoU > 0.25."""
-    pred_labels, gt_labels = _labels(pred), _labels(gts)
-    if len(gt_labels) == 0:
-        return False
-    # Angles in degrees, compared modulo 180°: exact at the 30° boundary for integer labels.
-    difference = np.abs(np.mod(gt_labels[:, 4] - pred_labels[0, 4] + 90.0, 180.0) - 90.0)
-    close = np.nonzero(difference <= angle_threshold_deg)[0]
-    if len(close) == 0:
-        return False
-    overlaps = rotated_iou(_as_ours(pred_labels)[0], _as_ours(gt_labels[close]))
-    return bool(np.any(overlaps > iou_threshold))
+    return bool(grasp_matches(pred, gts, iou_threshold, angle_threshold_deg).any())
 
 
 def top_k_success(

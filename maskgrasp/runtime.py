@@ -47,10 +47,10 @@ def main(argv: list[str] | None = None) -> int:
             answers, timing = pipeline.run([Query(frames[count], [args.prompt], options)])
             times[count].append(timing)
     result = answers[0][0]  # the last run's: the last vote count
+    first = float(np.median([timing[MODEL] for timing in times[counts[0]]]))
     for count in counts:
         model = float(np.median([timing[MODEL] for timing in times[count]]))
         post = float(np.median([timing[POSTPROCESS] for timing in times[count]]))
-        first = float(np.median([timing[MODEL] for timing in times[counts[0]]]))
         print(
             f"votes {count}: model {model:.1f} ms ({model / first:.2f}x votes {counts[0]}), "
             f"postprocess {post:.1f} ms, median of {len(times[count])}"

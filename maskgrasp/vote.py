@@ -9,9 +9,10 @@ as one batch, so the cost is about K model runs.
 
 `consensus` turns the K rankings into one: the candidates are each copy's best few grasps; a
 candidate's score is the mean over copies of the best calibrated probability among that copy's
-top SUPPORTERS grasps that match it by the benchmark's criterion (angle ≤ 30°, IoU > 0.25), a
-copy without such a grasp counting 0. A grasp most copies rank high wins over one that a single
-copy puts first; the score stays a probability. Numpy only (maskgrasp.pipeline uses it).
+top SUPPORTERS grasps that match it by the benchmark's criterion (angle ≤ 30°, IoU > 0.25:
+maskgrasp.metrics.grasp_matches), a copy without such a grasp counting 0. A grasp most copies
+rank high wins over one that a single copy puts first; the score stays a probability. Numpy
+only (maskgrasp.pipeline uses it).
 
     python -m maskgrasp.vote   # the offsets of each vote count
 """
@@ -19,12 +20,12 @@ copy puts first; the score stays a probability. Numpy only (maskgrasp.pipeline u
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 from numpy.typing import NDArray
 
-from maskgrasp.geometry import Letterbox, angle_difference, as_grasps, rotated_iou
+from maskgrasp.geometry import Letterbox, as_grasps, to_grasp_anything
+from maskgrasp.metrics import grasp_matches
 
 # Input-pixel offsets (x, y) of the copies, in the order a vote of K uses the first K: a 2-pixel
 # grid first, then the 1-pixel points between; all inside one stride-4 cell of the finest map.
@@ -32,8 +33,6 @@ SHIFTS = ((0, 0), (2, 0), (0, 2), (2, 2), (1, 1), (3, 1), (1, 3), (3, 3))
 MAX_VOTES = len(SHIFTS)
 CANDIDATES = 5  # per copy, at least; 2 x top_k for longer answers (NMS thins them), at most 16
 SUPPORTERS = 16  # per copy: the grasps that can vote for a candidate
-MATCH_IOU = 0.25
-MATCH_ANGLE_RAD = math.radians(30.0)
 
 Grasps = NDArray[np.float64]
 
@@ -46,15 +45,6 @@ def shifted_letterboxes(box: Letterbox, votes: int) -> list[Letterbox]:
         dataclasses.replace(box, pad_x=box.pad_x + dx, pad_y=box.pad_y + dy)
         for dx, dy in SHIFTS[:votes]
     ]
-
-
-def matches(grasp: Grasps, others: Grasps) -> NDArray[np.bool_]:
-    """Which of `others` [N,5] are the same grasp as `grasp` [5] by the benchmark's criterion."""
-    close = np.nonzero(angle_difference(others[:, 4], grasp[4]) <= MATCH_ANGLE_RAD + 1e-9)[0]
-    result = np.zeros(len(others), dtype=bool)
-    if len(close):
-        result[close] = rotated_iou(grasp, others[close]) > MATCH_IOU
-    return result
 
 
 def consensus(
@@ -75,13 +65,15 @@ def consensus(
     pool = np.concatenate(pools) if pools else np.zeros((0, 5))
     if len(pool) == 0:
         return np.zeros((0, 5)), np.zeros(0)
-    voters = np.concatenate(supporters)  # [V,5]
+    # The benchmark's criterion takes Grasp-Anything labels: both sides converted once.
+    pool_labels = to_grasp_anything(pool)  # [C,5]
+    voter_labels = to_grasp_anything(np.concatenate(supporters))  # [V,5]
     voter_scores = np.concatenate(support_scores)  # [V]
     voter_copy = np.concatenate(owners)  # [V]
     votes = np.zeros(len(pool))
-    for index, grasp in enumerate(pool):
+    for index, label in enumerate(pool_labels):
         best = np.zeros(len(copies))
-        matched = matches(grasp, voters)
+        matched = grasp_matches(label, voter_labels)
         np.maximum.at(best, voter_copy[matched], voter_scores[matched])
         votes[index] = best.mean()
     order = np.argsort(-votes, kind="stable")

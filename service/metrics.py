@@ -1,8 +1,8 @@
 """Prometheus metrics of one app instance (its own registry, so several apps can coexist).
 
 Requests by route and status, request and per-stage latency histograms, text-cache hits and
-misses, model inputs (the shift vote's copies count), in-flight requests, queued inferences, rejections by reason and readiness. Served by
-service/routers/metrics.py at ``GET /metrics``.
+misses, model inputs (the shift vote's copies count), in-flight requests, queued inferences,
+rejections by reason and readiness. Served by service/routers/metrics.py at ``GET /metrics``.
 """
 
 from __future__ import annotations
