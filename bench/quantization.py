@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from maskgrasp import geometry
+from maskgrasp.card import ModelCard
 from maskgrasp.evaluate import (
     Record,
     harmonic_interval,
@@ -111,7 +112,11 @@ def compare(
 ) -> dict[str, Any]:
     """Success per split and H for both (95% intervals), top-1 agreement, the rule's verdict."""
     checkpoint = reference if reference_is_checkpoint else None
-    predictor_a, calibration = build_predictor(checkpoint, None if checkpoint else reference)
+    # A checkpoint is fed as the candidate is served, so that only the quantisation differs.
+    antialias = ModelCard.read(candidate).antialias if checkpoint else None
+    predictor_a, calibration = build_predictor(
+        checkpoint, None if checkpoint else reference, antialias=antialias
+    )
     predictor_b, _ = build_predictor(None, candidate)
     threshold = float(calibration["presence_threshold"])
     temperature = float(calibration["presence_temperature"])

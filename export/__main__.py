@@ -83,6 +83,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quantize-text", choices=["int8"], help="ship an int8 text encoder")
     parser.add_argument("--text-encoder", type=Path, help="Hugging Face folder (override)")
     parser.add_argument("--max-tokens", type=int, default=32)
+    parser.add_argument(
+        "--antialias",
+        type=float,
+        help="serve with this prefilter (card preprocess.antialias; maskgrasp.preprocess."
+        "prefilter); default: the one the checkpoint trained with",
+    )
     args = parser.parse_args(argv)
 
     import torch
@@ -123,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         calibration=_read_json(args.calibration),
         provenance=provenance,
         checkpoint=weights,
+        antialias=args.antialias,
     )
     try:
         card = export_model_folder(model, text_encoder_dir, args.out, options)

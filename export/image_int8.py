@@ -43,7 +43,7 @@ from onnxruntime.quantization import (
 from maskgrasp.card import ModelCard, sha256_of
 from maskgrasp.geometry import SQUARE
 from maskgrasp.imageio import read_image
-from maskgrasp.preprocess import model_input
+from maskgrasp.preprocess import NO_ANTIALIAS, model_input
 
 INT8_FILE = "image_encoder_int8.onnx"
 FP32_FILE = "image_encoder.onnx"
@@ -118,12 +118,19 @@ def calibration_images(folder: Path, count: int) -> list[Path]:
 
 class ImageFolderReader(CalibrationDataReader):
     """Feeds the encoder's `image` input from image files, one [1,3,Hi,Wi] batch at a time,
-    resized as the card says (maskgrasp.preprocess)."""
+    resized and prefiltered as the card says (maskgrasp.preprocess)."""
 
     def __init__(
-        self, paths: Sequence[Path], size: int, mean: Any, std: Any, resize: str = SQUARE
+        self,
+        paths: Sequence[Path],
+        size: int,
+        mean: Any,
+        std: Any,
+        resize: str = SQUARE,
+        antialias: float = NO_ANTIALIAS,
     ) -> None:
         self.paths, self.size, self.resize = list(paths), size, resize
+        self.antialias = antialias
         self.mean, self.std = np.asarray(mean, np.float32), np.asarray(std, np.float32)
         self._iterator: Iterator[Path] = iter(self.paths)
 
@@ -132,7 +139,8 @@ class ImageFolderReader(CalibrationDataReader):
         if path is None:
             return None
         rgb = read_image(path)
-        return {"image": model_input(rgb, self.size, self.mean, self.std, self.resize)[0]}
+        image = model_input(rgb, self.size, self.mean, self.std, self.resize, self.antialias)[0]
+        return {"image": image}
 
     def rewind(self) -> None:
         self._iterator = iter(self.paths)
@@ -195,7 +203,9 @@ def build_int8_folder(
             shutil.rmtree(out)
         shutil.copytree(model, out)
     paths = calibration_images(calibration_data, options.images)
-    reader = ImageFolderReader(paths, card.input_size, card.mean, card.std, card.resize)
+    reader = ImageFolderReader(
+        paths, card.input_size, card.mean, card.std, card.resize, card.antialias
+    )
     with tempfile.TemporaryDirectory() as scratch:
         graph = Path(scratch) / INT8_FILE
         quantize_encoder(out / FP32_FILE, graph, reader, options)

@@ -25,7 +25,7 @@ from export import graphs, parity, weight_int8
 from export.graphs import GraspModel, TextTransformer
 from maskgrasp.data import IMAGENET_MEAN, IMAGENET_STD
 from maskgrasp.geometry import FRAME, FRAME_MULTIPLE, SQUARE
-from maskgrasp.model.registry import input_fit
+from maskgrasp.model.registry import input_antialias, input_fit
 from maskgrasp.preprocess import RESAMPLING
 
 # Typical instructions, to measure what int8 does to real prompts (not only random token ids).
@@ -60,6 +60,8 @@ class ExportOptions:
     # Written as checkpoint.pt beside the graphs (listed in the card), so a fine-tune can
     # start from the exported weights: export.readback.load_weights.
     checkpoint: dict[str, Any] | None = None
+    # The prefilter it is served with (card preprocess.antialias); None: the one it trained with.
+    antialias: float | None = None
 
 
 def load_text_transformer(text_encoder_dir: Path) -> tuple[TextTransformer, bool, int]:
@@ -208,6 +210,11 @@ def export_model_folder(
     input_size = int(model.config.input_size)
     # Served as trained: a model fine-tuned on an imported folder keeps the square fit.
     resize = input_fit(model, options.provenance.get("recipe"))
+    antialias = (
+        input_antialias(options.provenance.get("recipe"))
+        if options.antialias is None
+        else options.antialias
+    )
     generator = torch.Generator().manual_seed(options.seed)
     transformer, uses_token_types, text_dim = load_text_transformer(text_encoder_dir)
     vocab_size = int(transformer.config.vocab_size)
@@ -271,6 +278,7 @@ def export_model_folder(
                 "std": list(IMAGENET_STD),
                 "color": "RGB",
                 "resize": resize,
+                "antialias": antialias,
                 "resampling": RESAMPLING,
             },
         )

@@ -28,7 +28,7 @@ import numpy as np
 
 from maskgrasp.evaluate import Record, collect_records, split_datasets
 from maskgrasp.metrics import auroc
-from maskgrasp.predictors import CheckpointPredictor
+from maskgrasp.predictors import CheckpointPredictor, add_antialias_argument
 
 BINS = 15
 
@@ -225,8 +225,9 @@ def main(argv: list[str] | None = None) -> int:
         help="the presence threshold answers at most this share of absent prompts (validation)",
     )
     parser.add_argument("--device", default="cpu")
+    add_antialias_argument(parser)
     args = parser.parse_args(argv)
-    predictor = CheckpointPredictor(args.checkpoint, args.device)
+    predictor = CheckpointPredictor(args.checkpoint, args.device, args.antialias)
     val_records = records_for(predictor, args.data, args.limit)
     test_records = records_for(predictor, args.test_data, args.limit) if args.test_data else None
     plot = args.plot or args.out.with_suffix(".png")

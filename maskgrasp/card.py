@@ -65,6 +65,7 @@ class ModelCard:
     interim: bool
     input_size: int
     resize: str  # maskgrasp.geometry.RESIZE_MODES: how a picture becomes the model input
+    antialias: float  # maskgrasp.preprocess.prefilter's strength before the warp; 0 = none
     mean: tuple[float, float, float]
     std: tuple[float, float, float]
     text_dim: int
@@ -103,6 +104,8 @@ class ModelCard:
                 interim=bool(document.get("interim", False)),
                 input_size=int(document["input_size"]),
                 resize=str(preprocess["resize"]),
+                # Cards written before the prefilter existed were fed without one.
+                antialias=float(preprocess.get("antialias", 0.0)),
                 mean=_triple(preprocess["mean"], "preprocess.mean"),
                 std=_triple(preprocess["std"], "preprocess.std"),
                 text_dim=int(text["dim"]),
@@ -143,6 +146,8 @@ class ModelCard:
             raise ModelFolderError("card.json: preprocess.std must be positive")
         if self.resize not in RESIZE_MODES:
             raise ModelFolderError(f"card.json: preprocess.resize must be one of {RESIZE_MODES}")
+        if not 0 <= self.antialias <= 4:
+            raise ModelFolderError("card.json: preprocess.antialias must be in 0..4")
 
     @classmethod
     def read(cls, folder: str | Path) -> ModelCard:

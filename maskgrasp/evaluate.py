@@ -37,7 +37,7 @@ from maskgrasp.metrics import (
     harmonic_mean,
     top_k_success,
 )
-from maskgrasp.predictors import Predictor, build_predictor
+from maskgrasp.predictors import Predictor, add_antialias_argument, build_predictor
 
 NMS_IOU = 0.3
 RECALL_AT = 64  # recall@64 is reported beside recall@M whatever M a model has
@@ -325,8 +325,9 @@ def evaluate(
     calibration: dict[str, float] | None = None,
     device: str = "cpu",
     progress: bool = False,
+    antialias: float | None = None,
 ) -> dict[str, Any]:
-    predictor, settings = build_predictor(checkpoint, model, device)
+    predictor, settings = build_predictor(checkpoint, model, device, antialias)
     settings.update(calibration or {})
     threshold = float(settings["presence_threshold"])
     temperature = float(settings["presence_temperature"])
@@ -348,6 +349,8 @@ def evaluate(
     pooled = report["all"] if "all" in report else next(iter(report.values()))
     report["n"], report["success"] = pooled["n"], pooled["success"]
     report["source"] = {"checkpoint": checkpoint, "model": model, "data": str(data), "split": split}
+    if antialias is not None:
+        report["source"]["antialias"] = antialias
     report["calibration"] = settings
     return report
 
@@ -366,6 +369,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--limit", type=int, help="at most N prompts per split")
     parser.add_argument("--calibration", type=Path, help="calibration JSON (presence threshold)")
     parser.add_argument("--device", default="cpu")
+    add_antialias_argument(parser)
     args = parser.parse_args(argv)
     calibration = json.loads(args.calibration.read_text()) if args.calibration else None
     if calibration:
@@ -384,6 +388,7 @@ def main(argv: list[str] | None = None) -> int:
         calibration,
         args.device,
         progress=sys.stderr.isatty(),
+        antialias=args.antialias,
     )
     print_table(report, args.top_k)
     if args.json:

@@ -66,6 +66,7 @@ def view_recipe(recipe: dict[str, Any], input_size: int) -> ViewRecipe:
         generator=generator_version(str(data["generator"]) or None),
         augmentation=Augmentation(enabled=augment),
         camera=CameraSimulation(enabled=augment and bool(data["camera"])),
+        antialias=float(data["antialias"]),
     )
 
 

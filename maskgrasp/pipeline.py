@@ -50,7 +50,7 @@ from maskgrasp.pipeline_types import (
     RawRanking,
     RequestOptions,
 )
-from maskgrasp.preprocess import fitted_input, model_input
+from maskgrasp.preprocess import fitted_input, prefilter
 from maskgrasp.sessions import SessionSettings, active_provider
 from maskgrasp.timing import median_ms
 
@@ -129,14 +129,18 @@ class GraspPipeline:
     # --- decode --------------------------------------------------------------------------------
 
     def prepare(self, image: NDArray[np.uint8], votes: int = 1) -> Frame:
-        """Upright RGB uint8 [H,W,3] → the model input, resampled as in training; with `votes`
-        > 1 also the shift vote's other copies (maskgrasp.vote)."""
-        tensor, box = model_input(image, self.input_size, self.mean, self.std, self.card.resize)
-        shifted = [
-            (fitted_input(image, copy, self.mean, self.std)[0], copy)
-            for copy in vote.shifted_letterboxes(box, votes)[1:]
+        """Upright RGB uint8 [H,W,3] → the model input, resampled as in training (the card's fit
+        and prefilter: maskgrasp.preprocess); with `votes` > 1 also the shift vote's other
+        copies (maskgrasp.vote)."""
+        height, width = image.shape[:2]
+        box = geometry.Letterbox.fit(width, height, self.input_size, self.card.resize)
+        # Every copy has the same scale, so one prefilter serves them all.
+        source = prefilter(image, box.scale, self.card.antialias)
+        copies = [
+            (fitted_input(source, copy, self.mean, self.std)[0], copy)
+            for copy in vote.shifted_letterboxes(box, votes)
         ]
-        return Frame(tensor[0], box, box.width, box.height, shifted)
+        return Frame(copies[0][0], box, box.width, box.height, copies[1:])
 
     def frame_from_bytes(
         self, data: bytes, header: imageio.ImageHeader | None = None, votes: int = 1

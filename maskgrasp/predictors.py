@@ -9,6 +9,7 @@ presence logit.
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -24,12 +25,13 @@ class Predictor(Protocol):
 
 
 class CheckpointPredictor:
-    """A training checkpoint run in PyTorch, fed exactly as in training (make_item)."""
+    """A training checkpoint run in PyTorch, fed exactly as in training (make_item): its own fit,
+    and the prefilter it trained with unless `antialias` says the one it is to be served with."""
 
-    def __init__(self, checkpoint: str | Path, device: str = "cpu"):
+    def __init__(self, checkpoint: str | Path, device: str = "cpu", antialias: float | None = None):
         import torch
 
-        from maskgrasp.model.registry import input_fit, load_checkpoint
+        from maskgrasp.model.registry import input_antialias, input_fit, load_checkpoint
         from maskgrasp.text import TextEncoder
 
         self.torch = torch
@@ -48,6 +50,7 @@ class CheckpointPredictor:
         # The fit it is exported with (the card's preprocess.resize), so that a checkpoint is
         # scored on the inputs its exported folder is served.
         self.resize = input_fit(self.model, state.get("recipe"))
+        self.antialias = input_antialias(state.get("recipe")) if antialias is None else antialias
 
     def predict(self, raws: list[Any]) -> list[tuple[np.ndarray, np.ndarray, float]]:
         from maskgrasp.data.items import make_item
@@ -65,7 +68,10 @@ class CheckpointPredictor:
             by_shape.setdefault((box.input_height, box.input_width), []).append(row)
         answers: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
         for rows in by_shape.values():
-            items = [make_item(raws[row], self.input_size, resize=self.resize) for row in rows]
+            items = [
+                make_item(raws[row], self.input_size, resize=self.resize, antialias=self.antialias)
+                for row in rows
+            ]
             images = torch.stack([item["image"] for item in items]).to(self.device)
             tokens, mask = self.text.encode([item["prompt"] for item in items])
             with torch.inference_mode():
@@ -104,14 +110,29 @@ class ExportedPredictor:
         return results
 
 
+def add_antialias_argument(parser: argparse.ArgumentParser) -> None:
+    """`--antialias C`: feed a checkpoint with the prefilter its export is to be served with."""
+    parser.add_argument(
+        "--antialias",
+        type=float,
+        help="checkpoint only: prefilter strength (maskgrasp.preprocess.prefilter; "
+        "default: the one it trained with, data.antialias)",
+    )
+
+
 def build_predictor(
-    checkpoint: str | None, model: str | None, device: str = "cpu"
+    checkpoint: str | None, model: str | None, device: str = "cpu", antialias: float | None = None
 ) -> tuple[Predictor, dict[str, float]]:
-    """The predictor and its calibration (card's for an exported model, defaults otherwise)."""
+    """The predictor and its calibration (card's for an exported model, defaults otherwise).
+
+    `antialias` feeds a checkpoint with that prefilter (None: its training's); an exported
+    model is fed as its card says, so asking for one there is an error."""
     from maskgrasp.card import Calibration
 
     if model:
+        if antialias is not None:
+            raise ValueError("--antialias is for checkpoints: an exported model follows its card")
         exported = ExportedPredictor(model)
         return exported, exported.pipeline.calibration.to_dict()
     assert checkpoint is not None
-    return CheckpointPredictor(checkpoint, device), Calibration().to_dict()
+    return CheckpointPredictor(checkpoint, device, antialias), Calibration().to_dict()

@@ -12,9 +12,12 @@ scale and offset (into the S×S square, or for models whose card says `resize: "
 input S tall and as wide as the picture needs: geometry.Letterbox); training composes flips,
 rotations and zooms into it
 (maskgrasp.data.dataset). `cv2.INTER_AREA` is not a warpAffine mode (OpenCV falls back to
-bilinear), so training always sampled bilinearly, without antialiasing, and so does this.
+bilinear), so the warp itself never antialiases. `prefilter` can: a Gaussian blur of the source
+before a downscaling warp, sigma = c / scale source pixels (the card's `preprocess.antialias` c;
+0 = none). Without it a 416² picture and the same scene in a 640×480 frame alias differently in
+the downscale, and the model's near-tied top grasps follow the aliasing (docs/results.md).
 
-    python -m maskgrasp.preprocess IMAGE [frame]   # prints the model input's shape and statistics
+    python -m maskgrasp.preprocess IMAGE [frame] [ANTIALIAS]   # the input's shape and statistics
 """
 
 from __future__ import annotations
@@ -33,6 +36,18 @@ FloatArray = NDArray[np.float32]
 # OpenCV samples at integer pixel centres; our coordinates put pixel centres at i + 0.5.
 _HALF_PIXEL = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]])
 RESAMPLING = "cv2.warpAffine bilinear, border replicate, half-pixel centres"
+NO_ANTIALIAS = 0.0
+
+
+def prefilter(image: NDArray[Any], scale: float, antialias: float) -> NDArray[Any]:
+    """The source picture as the warp at `scale` (input pixels per source pixel) should see it:
+    blurred with sigma = `antialias` / `scale` source pixels when the warp downscales, else
+    unchanged (the same array). Same dtype and shape."""
+    if antialias < 0:
+        raise ValueError(f"antialias must be >= 0, got {antialias}")
+    if antialias == 0 or scale >= 1:
+        return image
+    return cv2.GaussianBlur(np.ascontiguousarray(image), (0, 0), antialias / scale)
 
 
 def letterbox_matrix(box: Letterbox, image_width: int, image_height: int) -> NDArray[np.float64]:
@@ -110,23 +125,25 @@ def model_input(
     mean: NDArray[Any],
     std: NDArray[Any],
     resize: str = SQUARE,
+    antialias: float = NO_ANTIALIAS,
 ) -> tuple[FloatArray, Letterbox]:
     """RGB uint8 [H,W,3] → ([1,3,Hi,Wi] float32, the letterbox of the image).
 
     The input is S×S for `resize` SQUARE, box.input_height × box.input_width for FRAME. A
     square picture gets the same S×S input either way. Equal bit for bit to training's
-    `normalise(warp_image(...))` (maskgrasp.data.dataset); uint8 pictures take the lookup of
-    `normalise_uint8`."""
+    `make_item` (maskgrasp.data.items) with the same `antialias`; uint8 pictures take the
+    lookup of `normalise_uint8`."""
     height, width = image.shape[:2]
     box = Letterbox.fit(width, height, size, resize)
-    return fitted_input(image, box, mean, std), box
+    return fitted_input(prefilter(image, box.scale, antialias), box, mean, std), box
 
 
 def fitted_input(
     image: NDArray[Any], box: Letterbox, mean: NDArray[Any], std: NDArray[Any]
 ) -> FloatArray:
     """RGB [H,W,3] → [1,3,Hi,Wi] float32 through a given letterbox of the picture (`model_input`'s
-    own, or one whose pad is shifted: maskgrasp.vote)."""
+    own, or one whose pad is shifted: maskgrasp.vote), already `prefilter`ed at the box's scale
+    where the model is fed antialiased."""
     matrix = letterbox_matrix(box, image.shape[1], image.shape[0])
     if image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3:
         warped = _warp(image, matrix, box.input_width, box.input_height)  # [Hi,Wi,3]
@@ -142,7 +159,8 @@ if __name__ == "__main__":
 
     picture = np.asarray(Image.open(sys.argv[1]).convert("RGB"))
     mode = sys.argv[2] if len(sys.argv) > 2 else SQUARE
+    strength = float(sys.argv[3]) if len(sys.argv) > 3 else NO_ANTIALIAS
     tensor, letterbox = model_input(
-        picture, 224, np.array(IMAGENET_MEAN), np.array(IMAGENET_STD), mode
+        picture, 224, np.array(IMAGENET_MEAN), np.array(IMAGENET_STD), mode, strength
     )
     print(tensor.shape, f"mean {tensor.mean():.3f} std {tensor.std():.3f}", letterbox)

@@ -49,6 +49,9 @@ DEFAULT_RECIPE: dict[str, Any] = {
         # service's int8 text encoder (0.05, 0.9995: models/default/card.json).
         "text_precision": "fp32",
         "camera": True,
+        # Gaussian prefilter before the letterbox warp, sigma = this / scale source pixels
+        # (maskgrasp.preprocess.prefilter); the exported card serves with the same value.
+        "antialias": 0.0,
         # "pool": where the fast path is off (the baselines, data.fast_path = false), the grasp
         # stage still trains on the pool's views and prompts, rendered on the fly from the same
         # view recipe (maskgrasp/data/pool_images.py; no feature cache needed). "" = the stream.

@@ -5,19 +5,25 @@
 # the int8 image encoder only if it keeps the rule for quantised artifacts.
 #   scripts/ship_default_model.sh [RUN_DIR]     (default runs/maskgrasp_long, the shipped run)
 # Then scripts/shipped_figures.sh measures what docs/results.md reports of the shipped model.
+# ANTIALIAS (default 0.5) is the prefilter the model is calibrated, evaluated and served with
+# (maskgrasp.preprocess.prefilter, card preprocess.antialias): the shipped weights trained without
+# one, and serving with it steadies camera frames at no accuracy cost (docs/results.md).
 # Writes the benchmark folders of docs/data.md first where they are missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 run="${1:-runs/maskgrasp_long}"
+antialias="${ANTIALIAS:-0.5}"
 mkdir -p results docs/figures
 scripts/benchmark_data.sh
 python -m maskgrasp.calibration --checkpoint "$run/model.pt" --data data/bench_v1/val \
   --test-data data/bench_v1/test --limit "${CALIBRATION_LIMIT:-400}" \
-  --out results/calibration.json --plot docs/figures/reliability.png
+  --out results/calibration.json --plot docs/figures/reliability.png --antialias "$antialias"
 python -m maskgrasp.evaluate --data data/bench_v1/test --checkpoint "$run/model.pt" --split all \
-  --calibration results/calibration.json --json results/maskgrasp_default_eval.json
+  --calibration results/calibration.json --json results/maskgrasp_default_eval.json \
+  --antialias "$antialias"
 python -m export --checkpoint "$run/model.pt" --out models/default --quantize-text int8 \
-  --metrics results/maskgrasp_default_eval.json --calibration results/calibration.json
+  --metrics results/maskgrasp_default_eval.json --calibration results/calibration.json \
+  --antialias "$antialias"
 python -m bench.quantization --checkpoint "$run/model.pt" --model models/default \
   --data data/bench_v1/test --limit "${QUANTIZATION_LIMIT:-400}" --json results/quantization.json
 # int8 image encoder (export.image_int8, calibrated on the validation split): quantised into

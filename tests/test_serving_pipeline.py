@@ -85,8 +85,8 @@ def test_camera_jpeg_reaches_the_model_exactly_as_in_training(
     default_model_dir: Path, tmp_path: Path
 ) -> None:
     """The same JPEG bytes: the service's model input equals the training pipeline's for the
-    card's fit (a 640×480 frame: 224 × 320, the shorter side at S), bit for bit (no
-    reduced-scale decode, one decoder, one resampling)."""
+    card's fit (a 640×480 frame: 224 × 320, the shorter side at S) and prefilter, bit for bit
+    (no reduced-scale decode, one decoder, one resampling)."""
     folder, data = camera_frame_folder(tmp_path)
     dataset = GraspAnythingDataset(folder)
     raw = dataset.raw(0)
@@ -97,9 +97,11 @@ def test_camera_jpeg_reaches_the_model_exactly_as_in_training(
     ).query
     assert engine.pipeline is not None
     card = engine.pipeline.card
-    trained = make_item(raw, card.input_size, resize=card.resize)["image"].numpy()
+    trained = make_item(raw, card.input_size, resize=card.resize, antialias=card.antialias)
+    trained = trained["image"].numpy()
     served = query.frame.model_input
     assert card.resize == FRAME and served.shape == (3, 224, 320)
+    assert card.antialias > 0  # the shipped model is served prefiltered
     assert served.dtype == trained.dtype and served.shape == trained.shape
     np.testing.assert_array_equal(served, trained)
     assert (query.frame.width, query.frame.height) == (640, 480)

@@ -39,6 +39,7 @@ from maskgrasp.data.layout import (
 )
 from maskgrasp.data.scene import generate_scene
 from maskgrasp.imageio import ImageDecodeError, read_image
+from maskgrasp.preprocess import NO_ANTIALIAS
 
 __all__ = ["GraspAnythingDataset", "SyntheticPromptStream", "SyntheticSceneDataset"]
 
@@ -54,9 +55,10 @@ class GraspAnythingDataset(Dataset):
         split: str | None = None,
         split_file: str | Path | None = None,
         seed: int = 0,
+        antialias: float = NO_ANTIALIAS,
     ):
         self.index = index_folder(Path(root))
-        self.input_size = input_size
+        self.input_size, self.antialias = input_size, antialias
         self.augment = Augmentation(enabled=augment)
         self.seed = seed
         self.epoch = 0
@@ -129,7 +131,9 @@ class GraspAnythingDataset(Dataset):
             if self.augment.enabled
             else None
         )
-        return make_item(self.raw(position), self.input_size, self.augment, rng)
+        return make_item(
+            self.raw(position), self.input_size, self.augment, rng, antialias=self.antialias
+        )
 
 
 class SyntheticSceneDataset(Dataset):
@@ -144,9 +148,11 @@ class SyntheticSceneDataset(Dataset):
         augment: bool = True,
         jpeg: bool = True,
         generator: str | None = None,
+        antialias: float = NO_ANTIALIAS,
     ):
         self.seed, self.num_scenes, self.split = seed, num_scenes, split
         self.input_size, self.jpeg, self.generator = input_size, jpeg, generator
+        self.antialias = antialias
         self.augment = Augmentation(enabled=augment)
         self.epoch = 0
 
@@ -164,7 +170,13 @@ class SyntheticSceneDataset(Dataset):
         if not scene.prompts:  # a scene with nothing graspable and no absent prompt: try the next
             return self[(position + 1) % self.num_scenes]
         raw = raw_from_scene(scene, int(rng.integers(len(scene.prompts))))
-        return make_item(raw, self.input_size, self.augment, rng if self.augment.enabled else None)
+        return make_item(
+            raw,
+            self.input_size,
+            self.augment,
+            rng if self.augment.enabled else None,
+            antialias=self.antialias,
+        )
 
 
 class SyntheticPromptStream(IterableDataset):

@@ -21,7 +21,14 @@ from maskgrasp.data import IMAGENET_MEAN, IMAGENET_STD
 from maskgrasp.data.prompts import mirror_prompt
 from maskgrasp.data.scene import Scene
 from maskgrasp.geometry import SQUARE, Letterbox, wrap_angle
-from maskgrasp.preprocess import letterbox_matrix, normalise, pixel_centre_warp, warp_image
+from maskgrasp.preprocess import (
+    NO_ANTIALIAS,
+    letterbox_matrix,
+    normalise,
+    pixel_centre_warp,
+    prefilter,
+    warp_image,
+)
 
 _MEAN = np.array(IMAGENET_MEAN, np.float32)
 _STD = np.array(IMAGENET_STD, np.float32)
@@ -118,17 +125,19 @@ def make_item(
     augment: Augmentation | None = None,
     rng: np.random.Generator | None = None,
     resize: str = SQUARE,
+    antialias: float = NO_ANTIALIAS,
 ) -> dict:
     """Resize (and augment) one raw sample into the item dict of docs/interfaces.md.
 
     The input is S×S, or with `resize` FRAME the Hi×Wi a served frame of the picture gets
-    (a square picture: S×S either way)."""
+    (a square picture: S×S either way); `antialias` prefilters the picture for the warp's scale
+    (maskgrasp.preprocess.prefilter; the masks stay sharp)."""
     augment = augment or Augmentation()
     height, width = raw.image.shape[:2]
     box = Letterbox.fit(width, height, size, resize)
     input_width, input_height = box.input_width, box.input_height
     matrix, flip, rotation, scale = _affine(box, rng, augment)
-    image = warp_image(raw.image, matrix, input_width, input_height)
+    image = warp_image(prefilter(raw.image, scale, antialias), matrix, input_width, input_height)
     if augment.enabled and rng is not None:
         image = _jitter(image, rng, augment)
     normalised = normalise(image, _MEAN, _STD)  # [3, Hi, Wi]

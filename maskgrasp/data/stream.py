@@ -100,7 +100,11 @@ def make_loader(
     if data.get("path"):
         # An imported folder (python -m maskgrasp.data import, docs/own-data.md).
         dataset = GraspAnythingDataset(
-            str(data["path"]), input_size, augment=bool(data["augment"]), seed=int(data["seed"])
+            str(data["path"]),
+            input_size,
+            augment=bool(data["augment"]),
+            seed=int(data["seed"]),
+            antialias=float(data["antialias"]),
         )
     else:
         dataset = SyntheticSceneDataset(
@@ -110,6 +114,7 @@ def make_loader(
             input_size=input_size,
             augment=bool(data["augment"]),
             generator=str(data["generator"]) or None,
+            antialias=float(data["antialias"]),
         )
     if data.get("cache_items", False):
         if bool(data["augment"]) or int(data["workers"]) > 0:

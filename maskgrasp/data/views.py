@@ -26,7 +26,7 @@ from maskgrasp.data.augment import CameraSimulation, simulate_camera
 from maskgrasp.data.items import Augmentation, RawSample, jpeg_roundtrip, make_item
 from maskgrasp.data.prompts import mirror_prompt
 from maskgrasp.data.scene import GENERATOR_VERSION, Scene, generate_scene
-from maskgrasp.preprocess import pixel_centre_warp
+from maskgrasp.preprocess import NO_ANTIALIAS, pixel_centre_warp
 
 NO_PART = -1
 BACKGROUND = 255  # id-map value of pixels on no object
@@ -44,6 +44,7 @@ class ViewRecipe:
     generator: str = GENERATOR_VERSION
     augmentation: Augmentation = field(default_factory=lambda: Augmentation(enabled=True))
     camera: CameraSimulation = field(default_factory=CameraSimulation)
+    antialias: float = NO_ANTIALIAS  # maskgrasp.preprocess.prefilter before the letterbox warp
 
     @property
     def num_views(self) -> int:
@@ -53,7 +54,11 @@ class ViewRecipe:
         return dataclasses.asdict(self)
 
     def key(self) -> str:
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+        values = self.to_dict()
+        if values["antialias"] == NO_ANTIALIAS:
+            # Pools rendered before views could be prefiltered keep their keys (and features).
+            del values["antialias"]
+        return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()[:16]
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> ViewRecipe:
@@ -151,7 +156,9 @@ def render_views(recipe: ViewRecipe, scene_index: int) -> tuple[list[View], list
             sample_id=scene.scene_id,
             category="",
         )
-        item = make_item(raw, recipe.input_size, recipe.augmentation, rng)
+        item = make_item(
+            raw, recipe.input_size, recipe.augmentation, rng, antialias=recipe.antialias
+        )
         size = recipe.input_size
         warped_ids = cv2.warpAffine(
             moved_ids,

@@ -22,6 +22,7 @@ from torch import nn
 from maskgrasp.geometry import RESIZE_MODES, SQUARE
 from maskgrasp.model.config import MaskGraspConfig
 from maskgrasp.model.maskgrasp import MaskGrasp
+from maskgrasp.preprocess import NO_ANTIALIAS
 
 ModelBuilder = Callable[[dict[str, Any]], nn.Module]
 _BUILDERS: dict[str, ModelBuilder] = {}
@@ -114,6 +115,13 @@ def input_fit(model: nn.Module, recipe: dict[str, Any] | None = None) -> str:
     if ((recipe or {}).get("data") or {}).get("path"):
         return SQUARE
     return own
+
+
+def input_antialias(recipe: dict[str, Any] | None = None) -> float:
+    """The prefilter a checkpoint is evaluated and exported with unless told otherwise
+    (maskgrasp.preprocess.prefilter; the card's preprocess.antialias): what its training views
+    had, `data.antialias`; none for recipes from before the prefilter existed."""
+    return float(((recipe or {}).get("data") or {}).get("antialias", NO_ANTIALIAS))
 
 
 def count_parameters(model: nn.Module) -> dict[str, dict[str, int]]:
