@@ -60,8 +60,10 @@ class AccuracyCache:
         test_sets: dict[str, Path],
         limit: int | None,
         calibration: dict[str, Any],
+        antialias: float = 0.0,
     ) -> str:
-        """A digest of one row's inputs; `variant` says how it is scored (e.g. shuffled)."""
+        """A digest of one row's inputs; `variant` says how it is scored (e.g. shuffled),
+        `antialias` how its pictures are prefiltered (maskgrasp.preprocess.prefilter)."""
         inputs = {
             "variant": variant,
             "checkpoint": sha256_of(checkpoint) if checkpoint is not None else None,
@@ -74,6 +76,7 @@ class AccuracyCache:
             },
             "limit": limit,
             "calibration": calibration,
+            "antialias": antialias,
             "code": self._code,
         }
         return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()

@@ -188,6 +188,7 @@ def run(
     import torch
 
     from maskgrasp.baselines.sanity import RandomGraspAnywhere, RandomGraspOnTarget, ShuffledPrompts
+    from maskgrasp.card import ModelCard
     from maskgrasp.predictors import CheckpointPredictor
 
     torch.set_num_threads(THREADS)
@@ -215,6 +216,7 @@ def run(
                 test_sets=folders,
                 limit=limit,
                 calibration=calibration,
+                antialias=float(getattr(predictor, "antialias", 0.0)),
             )
             if (kept := cache.get(name, key)) is not None:
                 print(f"[compare] {name}: accuracy from {cache.folder}", file=sys.stderr)
@@ -229,7 +231,9 @@ def run(
         checkpoint_path = resolve(data["base"], entry.checkpoint)
         exported = resolve(data["base"], entry.exported) if entry.exported else None
         print(f"[compare] {entry.name}: {checkpoint_path}", file=sys.stderr)
-        predictor = CheckpointPredictor(checkpoint_path)
+        # A row with an exported folder is fed as that folder is served (its card's prefilter).
+        antialias = ModelCard.read(exported).antialias if exported is not None else None
+        predictor = CheckpointPredictor(checkpoint_path, antialias=antialias)
         calibration = calibration_of(exported)
         scored = Scored(
             checkpoint_path,
