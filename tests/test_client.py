@@ -34,8 +34,9 @@ def flat_png(width: int, height: int) -> bytes:
     return buffer.getvalue()
 
 
-# A small upload that holds the only inference slot for a long while (30 MP to inflate).
-SLOW_PNG = flat_png(6000, 5000)
+# A small upload that holds the only inference slot for a long while (80 MP to inflate; at
+# 30 MP a quiet machine sometimes freed the slot before the retrying client's first try).
+SLOW_PNG = flat_png(10000, 8000)
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +46,7 @@ def server(tiny_model_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> It
         "MASKGRASP_MAX_QUEUED_REQUESTS": "0",
         "MASKGRASP_RETRY_AFTER_S": "1",
         "MASKGRASP_PRESENCE_THRESHOLD": "0",
+        "MASKGRASP_MAX_IMAGE_PIXELS": "100000000",
     }
     with start_server(tiny_model_dir, env=env, log_dir=tmp_path_factory.mktemp("client")) as live:
         yield live
