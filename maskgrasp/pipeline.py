@@ -135,9 +135,9 @@ class GraspPipeline:
         height, width = image.shape[:2]
         box = geometry.Letterbox.fit(width, height, self.input_size, self.card.resize)
         # Every copy has the same scale, so one prefilter serves them all.
-        source = prefilter(image, box.scale, self.card.antialias)
+        source, reduction = prefilter(image, box.scale, self.card.antialias)
         copies = [
-            (fitted_input(source, copy, self.mean, self.std)[0], copy)
+            (fitted_input(source, copy, self.mean, self.std, reduction)[0], copy)
             for copy in vote.shifted_letterboxes(box, votes)
         ]
         return Frame(copies[0][0], box, box.width, box.height, copies[1:])

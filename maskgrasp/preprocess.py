@@ -14,8 +14,9 @@ rotations and zooms into it
 (maskgrasp.data.dataset). `cv2.INTER_AREA` is not a warpAffine mode (OpenCV falls back to
 bilinear), so the warp itself never antialiases. `prefilter` can: a Gaussian blur of the source
 before a downscaling warp, sigma = c / scale source pixels (the card's `preprocess.antialias` c;
-0 = none). Without it a 416² picture and the same scene in a 640×480 frame alias differently in
-the downscale, and the model's near-tied top grasps follow the aliasing (docs/results.md).
+0 = none; from sigma ≥ REDUCE_FROM whole blocks are averaged first, so a 4K frame costs ~1/7
+of a full-size blur). Without it a 416² picture and the same scene in a 640×480 frame alias
+differently in the downscale, and the model's near-tied top grasps follow the aliasing (docs/results.md).
 
     python -m maskgrasp.preprocess IMAGE [frame] [ANTIALIAS]   # the input's shape and statistics
 """
@@ -37,30 +38,60 @@ FloatArray = NDArray[np.float32]
 _HALF_PIXEL = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]])
 RESAMPLING = "cv2.warpAffine bilinear, border replicate, half-pixel centres"
 NO_ANTIALIAS = 0.0
+REDUCE_FROM = 2.0  # prefilter sigma (source pixels) from which whole blocks are averaged first
 
 
-def prefilter(image: NDArray[Any], scale: float, antialias: float) -> NDArray[Any]:
+def prefilter(image: NDArray[Any], scale: float, antialias: float) -> tuple[NDArray[Any], int]:
     """The source picture as the warp at `scale` (input pixels per source pixel) should see it:
     blurred with sigma = `antialias` / `scale` source pixels when the warp downscales, else
-    unchanged (the same array). Same dtype and shape."""
+    unchanged (the same array). Returns (picture, reduction): from sigma ≥ REDUCE_FROM most of
+    the blur is an exact average of `reduction`² blocks (OpenCV's area resize by a whole factor,
+    the last row and column replicated to whole blocks), the rest a Gaussian of the reduced
+    picture, so a 4K frame costs a fraction of a full-size blur (docs/results.md); the warp
+    takes the reduced picture through `letterbox_matrix(..., reduction)` or `reduced`."""
     if antialias < 0:
         raise ValueError(f"antialias must be >= 0, got {antialias}")
     if antialias == 0 or scale >= 1:
-        return image
-    return cv2.GaussianBlur(np.ascontiguousarray(image), (0, 0), antialias / scale)
+        return image, 1
+    sigma = antialias / scale
+    image = np.ascontiguousarray(image)
+    if sigma < REDUCE_FROM:
+        return cv2.GaussianBlur(image, (0, 0), sigma), 1
+    reduction = int(sigma)
+    height, width = image.shape[:2]
+    extra_rows, extra_columns = -height % reduction, -width % reduction
+    if extra_rows or extra_columns:
+        image = cv2.copyMakeBorder(image, 0, extra_rows, 0, extra_columns, cv2.BORDER_REPLICATE)
+    size = ((width + extra_columns) // reduction, (height + extra_rows) // reduction)
+    small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    # Variances in source pixels²: the block average adds (f² − 1)/12, bilinear sampling of the
+    # f-times coarser grid about (f² − 1)/6 more; the residual Gaussian makes up the rest.
+    residual = np.sqrt(sigma**2 - (reduction**2 - 1) / 4) / reduction
+    return cv2.GaussianBlur(small, (0, 0), residual), reduction
 
 
-def letterbox_matrix(box: Letterbox, image_width: int, image_height: int) -> NDArray[np.float64]:
+def reduced(matrix: NDArray[np.float64], reduction: int) -> NDArray[np.float64]:
+    """A source→input matrix for the picture `prefilter` reduced by `reduction`."""
+    return matrix @ np.diag([float(reduction), float(reduction), 1.0])
+
+
+def letterbox_matrix(
+    box: Letterbox, image_width: int, image_height: int, reduction: int = 1
+) -> NDArray[np.float64]:
     """3×3 matrix taking the `image_width`×`image_height` picture into `box`'s input square.
 
     The picture is always decoded at full size (maskgrasp.imageio: no reduced-scale decode), so
-    it must be the `box.width`×`box.height` picture the letterbox was fitted to.
+    it must be the `box.width`×`box.height` picture the letterbox was fitted to, or that picture
+    reduced by `prefilter` (`reduction` > 1: each side rounded up to whole blocks).
     """
-    if (image_width, image_height) != (box.width, box.height):
+    expected = (-(-box.width // reduction), -(-box.height // reduction))
+    if (image_width, image_height) != expected:
         raise ValueError(
             f"a {image_width}x{image_height} picture for a letterbox of {box.width}x{box.height}"
+            + (f" reduced by {reduction}" if reduction > 1 else "")
         )
-    return np.array([[box.scale, 0.0, box.pad_x], [0.0, box.scale, box.pad_y], [0.0, 0.0, 1.0]])
+    matrix = np.array([[box.scale, 0.0, box.pad_x], [0.0, box.scale, box.pad_y], [0.0, 0.0, 1.0]])
+    return reduced(matrix, reduction)
 
 
 def pixel_centre_warp(matrix: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -135,16 +166,21 @@ def model_input(
     lookup of `normalise_uint8`."""
     height, width = image.shape[:2]
     box = Letterbox.fit(width, height, size, resize)
-    return fitted_input(prefilter(image, box.scale, antialias), box, mean, std), box
+    source, reduction = prefilter(image, box.scale, antialias)
+    return fitted_input(source, box, mean, std, reduction), box
 
 
 def fitted_input(
-    image: NDArray[Any], box: Letterbox, mean: NDArray[Any], std: NDArray[Any]
+    image: NDArray[Any],
+    box: Letterbox,
+    mean: NDArray[Any],
+    std: NDArray[Any],
+    reduction: int = 1,
 ) -> FloatArray:
     """RGB [H,W,3] → [1,3,Hi,Wi] float32 through a given letterbox of the picture (`model_input`'s
     own, or one whose pad is shifted: maskgrasp.vote), already `prefilter`ed at the box's scale
-    where the model is fed antialiased."""
-    matrix = letterbox_matrix(box, image.shape[1], image.shape[0])
+    where the model is fed antialiased (and then reduced by `reduction`)."""
+    matrix = letterbox_matrix(box, image.shape[1], image.shape[0], reduction)
     if image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3:
         warped = _warp(image, matrix, box.input_width, box.input_height)  # [Hi,Wi,3]
         return normalise_uint8(warped, mean, std)[None]

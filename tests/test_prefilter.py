@@ -24,7 +24,7 @@ from maskgrasp.data.views import ViewRecipe, render_views
 from maskgrasp.geometry import FRAME, SQUARE, Letterbox
 from maskgrasp.model.registry import input_antialias
 from maskgrasp.pipeline import GraspPipeline
-from maskgrasp.preprocess import fitted_input, model_input, prefilter
+from maskgrasp.preprocess import REDUCE_FROM, fitted_input, model_input, prefilter
 from maskgrasp.recipe import load_recipe
 
 MEAN, STD = np.array(IMAGENET_MEAN), np.array(IMAGENET_STD)
@@ -51,17 +51,46 @@ def raw_of(image: np.ndarray) -> RawSample:
 def test_prefilter_blurs_by_the_downscale_and_only_then() -> None:
     impulse = np.zeros((101, 101, 3), np.float32)  # float: uint8 would round the tails away
     impulse[50, 50] = 1.0
-    assert prefilter(impulse, 0.5, 0.0) is impulse
-    assert prefilter(impulse, 1.0, 0.5) is impulse  # no downscale: nothing to alias
-    assert prefilter(impulse, 2.0, 0.5) is impulse
-    blurred = prefilter(impulse, 0.25, 0.5).astype(np.float64)[..., 0]
-    assert blurred.shape == impulse.shape[:2]
-    # sigma = 0.5 / 0.25 = 2 source pixels: the impulse's spread along a row.
-    row = blurred[50] / blurred[50].sum()
+    unchanged, reduction = prefilter(impulse, 0.5, 0.0)
+    assert unchanged is impulse and reduction == 1
+    assert prefilter(impulse, 1.0, 0.5)[0] is impulse  # no downscale: nothing to alias
+    assert prefilter(impulse, 2.0, 0.5)[0] is impulse
+    blurred, reduction = prefilter(impulse, 0.3, 0.5)
+    assert reduction == 1 and blurred.shape == impulse.shape
+    # sigma = 0.5 / 0.3 source pixels: the impulse's spread along a row.
+    row = blurred.astype(np.float64)[50, :, 0] / blurred[50, :, 0].sum()
     positions = np.arange(101) - 50
-    assert np.sqrt((row * positions**2).sum()) == pytest.approx(2.0, abs=0.1)
+    assert np.sqrt((row * positions**2).sum()) == pytest.approx(0.5 / 0.3, abs=0.1)
     with pytest.raises(ValueError):
         prefilter(impulse, 0.5, -0.1)
+
+
+def test_a_large_frame_is_reduced_first_to_nearly_the_same_input() -> None:
+    """From sigma ≥ REDUCE_FROM the prefilter averages whole blocks before a smaller blur: the
+    model input of a 3840×2160 frame is that of the full-size blur to a fraction of a grey level,
+    while a 640×480 frame's (sigma 1.07) is untouched by it."""
+    rng = np.random.default_rng(0)
+    picture = cv2.resize(scene_picture(), (3840, 2160), interpolation=cv2.INTER_CUBIC)
+    noise = rng.integers(-20, 21, picture.shape)
+    frame = np.clip(picture.astype(np.int16) + noise, 0, 255).astype(np.uint8)
+    box = Letterbox.fit(3840, 2159, 224, FRAME)  # an odd height: the last row is replicated
+    frame = frame[:2159]
+    source, reduction = prefilter(frame, box.scale, 0.5)
+    assert 0.5 / box.scale >= REDUCE_FROM and reduction == 4
+    assert source.shape == (540, 960, 3) and source.dtype == np.uint8
+    fast = fitted_input(source, box, MEAN, STD, reduction)
+    sigma = 0.5 / box.scale
+    full_size = fitted_input(cv2.GaussianBlur(frame, (0, 0), sigma), box, MEAN, STD)
+    grey_level = 1 / 255 / max(STD)
+    assert np.abs(fast - full_size).mean() < 0.5 * grey_level
+    assert (
+        np.abs(fast - full_size).mean()
+        < 0.1 * np.abs(full_size - fitted_input(frame, box, MEAN, STD)).mean()
+    )
+    with pytest.raises(ValueError, match="reduced by 4"):
+        fitted_input(frame, box, MEAN, STD, reduction)
+    small = Letterbox.fit(640, 480, 224, FRAME)
+    assert prefilter(frame[:480, :640], small.scale, 0.5)[1] == 1
 
 
 def test_a_frame_and_its_picture_alias_alike_with_the_prefilter() -> None:
@@ -92,6 +121,11 @@ def test_training_items_and_served_inputs_share_the_prefilter() -> None:
     np.testing.assert_array_equal(served[0], trained)
     plain, _ = model_input(frame, 224, MEAN, STD, FRAME)
     assert np.abs(plain - served).mean() > 0.01
+    large = cv2.resize(frame, (1282, 962), interpolation=cv2.INTER_CUBIC)  # reduced by 2
+    trained = make_item(raw_of(large), 224, resize=FRAME, antialias=0.5)["image"].numpy()
+    served, box = model_input(large, 224, MEAN, STD, FRAME, 0.5)
+    assert prefilter(large, box.scale, 0.5)[1] == 2
+    np.testing.assert_array_equal(served[0], trained)
 
 
 def test_views_carry_the_prefilter_and_old_pools_keep_their_keys() -> None:
@@ -154,9 +188,10 @@ def test_export_writes_the_prefilter_and_the_pipeline_serves_it(
     box = Letterbox.fit(150, 150, card.input_size, card.resize)
     expected, _ = model_input(picture, card.input_size, card.mean, card.std, card.resize, 0.5)
     np.testing.assert_array_equal(frame.model_input, expected[0])
-    source = prefilter(picture, box.scale, 0.5)
+    source, reduction = prefilter(picture, box.scale, 0.5)
     for tensor, copy in frame.shifted:
-        np.testing.assert_array_equal(tensor, fitted_input(source, copy, card.mean, card.std)[0])
+        expected_copy = fitted_input(source, copy, card.mean, card.std, reduction)
+        np.testing.assert_array_equal(tensor, expected_copy[0])
 
     document = json.loads((served / "card.json").read_text())
     del document["preprocess"]["antialias"]

@@ -27,6 +27,7 @@ from maskgrasp.preprocess import (
     normalise,
     pixel_centre_warp,
     prefilter,
+    reduced,
     warp_image,
 )
 
@@ -137,7 +138,8 @@ def make_item(
     box = Letterbox.fit(width, height, size, resize)
     input_width, input_height = box.input_width, box.input_height
     matrix, flip, rotation, scale = _affine(box, rng, augment)
-    image = warp_image(prefilter(raw.image, scale, antialias), matrix, input_width, input_height)
+    source, reduction = prefilter(raw.image, scale, antialias)
+    image = warp_image(source, reduced(matrix, reduction), input_width, input_height)
     if augment.enabled and rng is not None:
         image = _jitter(image, rng, augment)
     normalised = normalise(image, _MEAN, _STD)  # [3, Hi, Wi]
