@@ -33,7 +33,7 @@ from maskgrasp import geometry
 from maskgrasp.metrics import (
     auroc,
     bootstrap_interval,
-    grasp_success,
+    grasp_match_matrix,
     harmonic_mean,
     top_k_success,
 )
@@ -84,10 +84,8 @@ def first_good_rank(rects: np.ndarray, scores: np.ndarray, gt_labels: np.ndarray
     """0-based rank (by score) of the first raw proposal that succeeds; None when none does."""
     order = np.argsort(-scores, kind="stable")
     labels = geometry.to_grasp_anything(rects[order])
-    for rank, label in enumerate(labels):
-        if grasp_success(label, gt_labels):
-            return rank
-    return None
+    good = np.nonzero(grasp_match_matrix(labels, gt_labels).any(axis=1))[0]
+    return int(good[0]) if len(good) else None
 
 
 def score_sample(

@@ -132,114 +132,92 @@ def from_corners(points: ArrayLike) -> FloatArray:
     )
 
 
-def _polygon_area(points: list[tuple[float, float]]) -> float:
-    area = 0.0
-    for index in range(len(points)):
-        x0, y0 = points[index]
-        x1, y1 = points[(index + 1) % len(points)]
-        area += x0 * y1 - x1 * y0
-    return abs(area) / 2
+_NEXT_CORNER = np.array([1, 2, 3, 0])  # a rectangle's corners in order, each one's successor
 
 
-def _clip_convex(
-    subject: list[tuple[float, float]], clip: list[tuple[float, float]]
-) -> list[tuple[float, float]]:
-    """Sutherland–Hodgman: the part of convex polygon `subject` inside convex polygon `clip`."""
-    # The clip polygon's winding decides which side of each edge is "inside".
-    orientation = 1.0 if _signed_area(clip) >= 0 else -1.0
-    output = subject
-    for index in range(len(clip)):
-        if not output:
-            break
-        ax, ay = clip[index]
-        bx, by = clip[(index + 1) % len(clip)]
-        edge_x, edge_y = orientation * (bx - ax), orientation * (by - ay)
-        polygon = output
-        output = []
-        for point_index in range(len(polygon)):
-            current = polygon[point_index]
-            previous = polygon[point_index - 1]
-            current_side = edge_x * (current[1] - ay) - edge_y * (current[0] - ax)
-            previous_side = edge_x * (previous[1] - ay) - edge_y * (previous[0] - ax)
-            if current_side >= 0:
-                if previous_side < 0:
-                    output.append(_intersect(previous, current, previous_side, current_side))
-                output.append(current)
-            elif previous_side >= 0:
-                output.append(_intersect(previous, current, previous_side, current_side))
-    return output
+def _counter_clockwise(points: FloatArray) -> FloatArray:
+    """Rectangles' corners (N, 4, 2) in counter-clockwise order (x right, y up: positive
+    shoelace area); those listed the other way are reversed."""
+    following = points[:, _NEXT_CORNER]
+    area = (points[..., 0] * following[..., 1] - following[..., 0] * points[..., 1]).sum(axis=1)
+    return np.where((area < 0)[:, None, None], points[:, ::-1], points)
 
 
-def _signed_area(points: list[tuple[float, float]]) -> float:
-    area = 0.0
-    for index in range(len(points)):
-        x0, y0 = points[index]
-        x1, y1 = points[(index + 1) % len(points)]
-        area += x0 * y1 - x1 * y0
-    return area / 2
+def _intersection_areas(first: FloatArray, second: FloatArray) -> FloatArray:
+    """Areas of the intersections of rectangles (any convex quadrilaterals), pair by pair:
+    corners (N, 4, 2) × (N, 4, 2) → (N,).
+
+    Green's theorem: the intersection's boundary is the part of each one's boundary inside the
+    other, so its area is the sum of those parts' shoelace terms cross(start, end) / 2. Each
+    edge is clipped to the other quadrilateral by Cyrus–Beck (t in [low, high] of start +
+    t·step), all pairs and both ways at once in fixed-shape numpy: the shift vote's and the
+    evaluation's thousands of pairs cost microseconds each. A boundary the two share is counted
+    once: on the first's edges where it runs the same way as the second's, never on the
+    second's."""
+    pairs = len(first)
+    first, second = _counter_clockwise(first), _counter_clockwise(second)
+    edges_of, inside_of = np.concatenate([first, second]), np.concatenate([second, first])
+    closed = (np.arange(2 * pairs) < pairs)[:, None]  # (2N, 1): the first's edges
+    start_x, start_y = edges_of[..., 0], edges_of[..., 1]  # (2N, 4) each
+    step_x = start_x[:, _NEXT_CORNER] - start_x
+    step_y = start_y[:, _NEXT_CORNER] - start_y
+    low, high = np.zeros_like(start_x), np.ones_like(start_x)
+    outside = np.zeros(start_x.shape, dtype=bool)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for corner in range(4):
+            corner_x, corner_y = inside_of[:, corner, 0:1], inside_of[:, corner, 1:2]  # (2N, 1)
+            following = inside_of[:, _NEXT_CORNER[corner]]
+            side_x, side_y = following[:, 0:1] - corner_x, following[:, 1:2] - corner_y
+            # n + t·d ≥ 0: start + t·step is left of (inside) this edge of the other.
+            n = side_x * (start_y - corner_y) - side_y * (start_x - corner_x)  # (2N, 4)
+            d = side_x * step_y - side_y * step_x
+            crossing = -n / d  # ±inf or nan where parallel (d = 0): not used there
+            low = np.where(d > 0, np.maximum(low, crossing), low)
+            high = np.where(d < 0, np.minimum(high, crossing), high)
+            on_line_kept = closed & (side_x * step_x + side_y * step_y > 0)
+            outside |= (d == 0) & ((n < 0) | ((n == 0) & ~on_line_kept))
+    kept = (low < high) & ~outside
+    first_x, first_y = start_x + low * step_x, start_y + low * step_y
+    last_x, last_y = start_x + high * step_x, start_y + high * step_y
+    terms = np.where(kept, first_x * last_y - last_x * first_y, 0.0).sum(axis=1) / 2  # (2N,)
+    return np.maximum(terms[:pairs] + terms[pairs:], 0.0)
 
 
-def _intersect(
-    start: tuple[float, float], end: tuple[float, float], start_side: float, end_side: float
-) -> tuple[float, float]:
-    fraction = start_side / (start_side - end_side)
-    return (start[0] + fraction * (end[0] - start[0]), start[1] + fraction * (end[1] - start[1]))
+def rotated_iou_pairs(first: ArrayLike, second: ArrayLike) -> FloatArray:
+    """IoU of rotated rectangles pair by pair: `first` (N, 5) with `second` (N, 5) → (N,).
 
-
-def rotated_iou(grasp: ArrayLike, others: ArrayLike) -> FloatArray:
-    """IoU of one rotated rectangle (5,) with each of `others` (N, 5) → (N,).
-
-    Exact polygon clipping; pairs whose bounding circles do not touch are skipped cheaply,
-    which is what keeps scoring thousands of samples a second affordable.
-    """
-    reference = as_grasps(grasp)[0]
-    candidates = as_grasps(others)
-    if len(candidates) == 0:
-        return np.zeros(0, dtype=np.float64)
-    radii = np.hypot(candidates[:, 2], candidates[:, 3]) / 2
-    return _iou_against(reference, corners(reference)[0], candidates, radii, None)
-
-
-def _iou_against(
-    reference: FloatArray,
-    reference_corners: FloatArray,
-    candidates: FloatArray,
-    radii: FloatArray,
-    candidate_corners: FloatArray | None,
-) -> FloatArray:
-    """`rotated_iou` given the reference's corners, the candidates' bounding radii and their
-    corners (None: computed here for the candidates that touch the reference)."""
-    result = np.zeros(len(candidates), dtype=np.float64)
-    reference_radius = math.hypot(reference[2], reference[3]) / 2
-    distances = np.hypot(candidates[:, 0] - reference[0], candidates[:, 1] - reference[1])
-    touching = np.nonzero(distances < reference_radius + radii)[0]
+    Exact (`_intersection_areas`); pairs whose bounding circles do not touch are 0 without
+    clipping, which is most pairs of a picture's grasps."""
+    left, right = as_grasps(first), as_grasps(second)
+    if left.shape != right.shape:
+        raise ValueError(f"IoU pairs need equal counts, got {left.shape} and {right.shape}")
+    result = np.zeros(len(left), dtype=np.float64)
+    reach = (np.hypot(left[:, 2], left[:, 3]) + np.hypot(right[:, 2], right[:, 3])) / 2
+    touching = np.nonzero(np.hypot(*(left[:, :2] - right[:, :2]).T) < reach)[0]
     if len(touching) == 0:
         return result
-    reference_polygon = [(px, py) for px, py in reference_corners.tolist()]
-    reference_area = float(reference[2] * reference[3])
-    touching_corners = (
-        corners(candidates[touching]) if candidate_corners is None else candidate_corners[touching]
-    )
-    polygons = touching_corners.tolist()
-    areas = (candidates[touching, 2] * candidates[touching, 3]).tolist()
-    for index, polygon, area in zip(touching.tolist(), polygons, areas, strict=True):
-        clipped = _clip_convex([(px, py) for px, py in polygon], reference_polygon)
-        if len(clipped) < 3:
-            continue
-        intersection = _polygon_area(clipped)
-        union = reference_area + area - intersection
-        result[index] = intersection / union if union > 0 else 0.0
+    left, right = left[touching], right[touching]
+    intersection = _intersection_areas(corners(left), corners(right))  # (T,)
+    union = left[:, 2] * left[:, 3] + right[:, 2] * right[:, 3] - intersection
+    with np.errstate(divide="ignore", invalid="ignore"):
+        result[touching] = np.where(union > 0, intersection / union, 0.0)
     return result
 
 
+def rotated_iou(grasp: ArrayLike, others: ArrayLike) -> FloatArray:
+    """IoU of one rotated rectangle (5,) with each of `others` (N, 5) → (N,)."""
+    candidates = as_grasps(others) if np.size(others) else np.zeros((0, 5))
+    reference = np.broadcast_to(as_grasps(grasp)[0], candidates.shape)
+    return rotated_iou_pairs(reference, candidates)
+
+
 def rotated_iou_matrix(first: ArrayLike, second: ArrayLike) -> FloatArray:
-    """Pairwise IoU (N, M) between two sets of grasps."""
-    left, right = as_grasps(first), as_grasps(second)
-    return (
-        np.stack([rotated_iou(row, right) for row in left])
-        if len(left)
-        else np.zeros((0, len(right)))
-    )
+    """Pairwise IoU (N, M) between two sets of grasps, in one `rotated_iou_pairs` call."""
+    left = as_grasps(first) if np.size(first) else np.zeros((0, 5))
+    right = as_grasps(second) if np.size(second) else np.zeros((0, 5))
+    rows, columns = np.meshgrid(np.arange(len(left)), np.arange(len(right)), indexing="ij")
+    overlaps = rotated_iou_pairs(left[rows.ravel()], right[columns.ravel()])
+    return overlaps.reshape(len(left), len(right))
 
 
 def rotated_nms(
@@ -257,32 +235,41 @@ def rotated_nms(
     array = as_grasps(grasps) if np.size(grasps) else np.zeros((0, 5))
     score_array = np.asarray(scores, dtype=np.float64).reshape(-1)
     order = np.argsort(-score_array, kind="stable")
-    suppressed = np.zeros(len(array), dtype=bool)
+    if max_keep is not None and max_keep <= 1:
+        return np.asarray(order[: max(max_keep, 0)], dtype=np.int64)
+    # A grasp's fate depends only on the better-scored ones, so the greedy pass over the best
+    # `limit` is exact for them: widen it only while it keeps fewer than max_keep.
+    limit = len(order) if max_keep is None else min(len(order), 4 * max_keep)
+    while True:
+        kept = _greedy(array[order[:limit]], iou_threshold, angle_threshold_deg, max_keep)
+        if limit == len(order) or (max_keep is not None and len(kept) >= max_keep):
+            return np.asarray(order[kept], dtype=np.int64)
+        limit = min(len(order), 2 * limit)
+
+
+def _greedy(
+    ranked: FloatArray,
+    iou_threshold: float,
+    angle_threshold_deg: float | None,
+    max_keep: int | None,
+) -> NDArray[np.int64]:
+    """Greedy NMS of grasps (N, 5) already in score order → positions kept, best first. Every
+    pair's IoU at once (one vectorised clip, each unordered pair once), then one pass."""
+    upper = np.triu_indices(len(ranked), 1)
+    close = np.zeros((len(ranked), len(ranked)), dtype=bool)
+    close[upper] = rotated_iou_pairs(ranked[upper[0]], ranked[upper[1]]) > iou_threshold
+    if angle_threshold_deg is not None:
+        turn = angle_difference(ranked[upper[0], 4], ranked[upper[1], 4])
+        close[upper] &= np.rad2deg(turn) <= angle_threshold_deg
+    suppressed = np.zeros(len(ranked), dtype=bool)
     kept: list[int] = []
-    # Every grasp's corners and bounding radius once, not once per kept grasp (rotated_iou
-    # would recompute them): the same values, so the same IoUs (elementwise numpy).
-    all_corners = corners(array)
-    radii = np.hypot(array[:, 2], array[:, 3]) / 2
-    for index in order.tolist():
+    for index in range(len(ranked)):
         if suppressed[index]:
             continue
         kept.append(index)
         if max_keep is not None and len(kept) >= max_keep:
             break
-        rest = np.nonzero(~suppressed)[0]
-        overlaps = _iou_against(
-            array[index],
-            all_corners[index],
-            array[rest],
-            radii[rest],
-            all_corners[rest],
-        )
-        close = overlaps > iou_threshold
-        if angle_threshold_deg is not None:
-            close &= (
-                np.rad2deg(angle_difference(array[rest, 4], array[index, 4])) <= angle_threshold_deg
-            )
-        suppressed[rest[close]] = True
+        suppressed |= close[index]  # the upper triangle: only worse-scored grasps
     return np.asarray(kept, dtype=np.int64)
 
 

@@ -14,11 +14,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from maskgrasp.geometry import rotated_iou
+from maskgrasp.geometry import rotated_iou, rotated_iou_pairs
 
 __all__ = [
     "bootstrap_interval",
     "grasp_iou",
+    "grasp_match_matrix",
     "grasp_matches",
     "grasp_success",
     "harmonic_mean",
@@ -51,6 +52,28 @@ def grasp_iou(pred: ArrayLike, gts: ArrayLike) -> NDArray[np.float64]:
     return rotated_iou(_as_ours(pred_labels)[0], _as_ours(gt_labels))
 
 
+def grasp_match_matrix(
+    preds: ArrayLike,
+    gts: ArrayLike,
+    iou_threshold: float = 0.25,
+    angle_threshold_deg: float = 30.0,
+) -> NDArray[np.bool_]:
+    """Which of `gts` (G, 5) each of `preds` (P, 5) matches: angle ≤ 30° and IoU > 0.25 →
+    (P, G), every angle-close pair's IoU in one vectorised call."""
+    pred_labels, gt_labels = _labels(preds), _labels(gts)
+    result = np.zeros((len(pred_labels), len(gt_labels)), dtype=bool)
+    if result.size == 0:
+        return result
+    # Angles in degrees, compared modulo 180°: exact at the 30° boundary for integer labels.
+    turn = gt_labels[None, :, 4] - pred_labels[:, None, 4]  # (P, G)
+    difference = np.abs(np.mod(turn + 90.0, 180.0) - 90.0)
+    rows, columns = np.nonzero(difference <= angle_threshold_deg)
+    if len(rows):
+        overlaps = rotated_iou_pairs(_as_ours(pred_labels[rows]), _as_ours(gt_labels[columns]))
+        result[rows, columns] = overlaps > iou_threshold
+    return result
+
+
 def grasp_matches(
     pred: ArrayLike,
     gts: ArrayLike,
@@ -58,17 +81,10 @@ def grasp_matches(
     angle_threshold_deg: float = 30.0,
 ) -> NDArray[np.bool_]:
     """Which of `gts` (N, 5) `pred` (5,) matches: angle ≤ 30° and IoU > 0.25 → (N,)."""
-    pred_labels, gt_labels = _labels(pred), _labels(gts)
-    result = np.zeros(len(gt_labels), dtype=bool)
-    if len(gt_labels) == 0:
-        return result
-    # Angles in degrees, compared modulo 180°: exact at the 30° boundary for integer labels.
-    difference = np.abs(np.mod(gt_labels[:, 4] - pred_labels[0, 4] + 90.0, 180.0) - 90.0)
-    close = np.nonzero(difference <= angle_threshold_deg)[0]
-    if len(close):
-        overlaps = rotated_iou(_as_ours(pred_labels)[0], _as_ours(gt_labels[close]))
-        result[close] = overlaps > iou_threshold
-    return result
+    pred_labels = _labels(pred)
+    if len(pred_labels) == 0:
+        return np.zeros(len(_labels(gts)), dtype=bool)
+    return grasp_match_matrix(pred_labels[:1], gts, iou_threshold, angle_threshold_deg)[0]
 
 
 def grasp_success(
@@ -89,10 +105,8 @@ def top_k_success(
     angle_threshold_deg: float = 30.0,
 ) -> bool:
     """Whether any of the first `k` ranked predictions (K, 5) succeeds."""
-    pred_labels = _labels(preds)
-    return any(
-        grasp_success(row, gts, iou_threshold, angle_threshold_deg) for row in pred_labels[:k]
-    )
+    first = _labels(preds)[:k]
+    return bool(grasp_match_matrix(first, gts, iou_threshold, angle_threshold_deg).any())
 
 
 def harmonic_mean(seen: float, unseen: float) -> float:

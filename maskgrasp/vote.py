@@ -10,7 +10,7 @@ as one batch, so the cost is about K model runs.
 `consensus` turns the K rankings into one: the candidates are each copy's best few grasps; a
 candidate's score is the mean over copies of the best calibrated probability among that copy's
 top SUPPORTERS grasps that match it by the benchmark's criterion (angle ≤ 30°, IoU > 0.25:
-maskgrasp.metrics.grasp_matches), a copy without such a grasp counting 0. A grasp most copies
+maskgrasp.metrics.grasp_match_matrix), a copy without such a grasp counting 0. A grasp most copies
 rank high wins over one that a single copy puts first; the score stays a probability. Numpy
 only (maskgrasp.pipeline uses it).
 
@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from maskgrasp.geometry import Letterbox, as_grasps, to_grasp_anything
-from maskgrasp.metrics import grasp_matches
+from maskgrasp.metrics import grasp_match_matrix
 
 # Input-pixel offsets (x, y) of the copies, in the order a vote of K uses the first K: a 2-pixel
 # grid first, then the 1-pixel points between; all inside one stride-4 cell of the finest map.
@@ -70,12 +70,12 @@ def consensus(
     voter_labels = to_grasp_anything(np.concatenate(supporters))  # [V,5]
     voter_scores = np.concatenate(support_scores)  # [V]
     voter_copy = np.concatenate(owners)  # [V]
-    votes = np.zeros(len(pool))
-    for index, label in enumerate(pool_labels):
-        best = np.zeros(len(copies))
-        matched = grasp_matches(label, voter_labels)
-        np.maximum.at(best, voter_copy[matched], voter_scores[matched])
-        votes[index] = best.mean()
+    matched = grasp_match_matrix(pool_labels, voter_labels)  # [C,V]
+    # Each candidate's best matching score in each copy (0 where none matches), averaged.
+    best = np.zeros((len(pool), len(copies)))
+    candidate, voter = np.nonzero(matched)
+    np.maximum.at(best, (candidate, voter_copy[voter]), voter_scores[voter])
+    votes = best.mean(axis=1)
     order = np.argsort(-votes, kind="stable")
     return pool[order], votes[order]
 

@@ -1,7 +1,9 @@
-"""Grasp geometry and the success metric on hand-built cases (numpy only)."""
+"""Grasp geometry and the success metric on hand-built cases (numpy; OpenCV as an independent
+reference for rectangle intersections)."""
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -9,6 +11,8 @@ from maskgrasp import geometry
 from maskgrasp.metrics import (
     bootstrap_interval,
     grasp_iou,
+    grasp_match_matrix,
+    grasp_matches,
     grasp_success,
     harmonic_mean,
     top_k_success,
@@ -112,6 +116,10 @@ def test_rotated_nms_equals_greedy_rotated_iou() -> None:
                 expected.append(index)
         kept = geometry.rotated_nms(grasps, scores, iou_threshold=threshold)
         assert kept.tolist() == expected
+        # A capped NMS keeps the same first grasps (it looks only at the best few it needs).
+        for cap in (2, 3, 5):
+            capped = geometry.rotated_nms(grasps, scores, iou_threshold=threshold, max_keep=cap)
+            assert capped.tolist() == expected[:cap]
         np.testing.assert_array_equal(geometry.corners(grasps)[:1], geometry.corners(grasps[:1]))
 
 
@@ -160,3 +168,68 @@ def test_gripper_limits_and_statistics() -> None:
     assert harmonic_mean(0.8, 0.4) == pytest.approx(2 * 0.32 / 1.2)
     low, high = bootstrap_interval([1] * 80 + [0] * 20)
     assert low < 0.8 < high and high - low < 0.2
+
+
+def random_grasps(rng: np.random.Generator, count: int, spread: float = 40.0) -> np.ndarray:
+    return np.stack(
+        [
+            rng.uniform(0, spread, count),
+            rng.uniform(0, spread, count),
+            rng.uniform(0.5, 30, count),
+            rng.uniform(0.5, 30, count),
+            rng.uniform(-math.pi, math.pi, count),
+        ],
+        axis=1,
+    )
+
+
+def opencv_iou(first: np.ndarray, second: np.ndarray) -> float:
+    """IoU by OpenCV's own rotated-rectangle intersection (an independent implementation)."""
+    rectangles = [
+        ((float(x), float(y)), (float(w), float(h)), -math.degrees(float(a)))
+        for x, y, w, h, a in (first, second)
+    ]
+    status, region = cv2.rotatedRectangleIntersection(*rectangles)
+    if status == cv2.INTERSECT_NONE or region is None or len(region) < 3:
+        return 0.0
+    intersection = cv2.contourArea(cv2.convexHull(region.astype(np.float32)))
+    union = first[2] * first[3] + second[2] * second[3] - intersection
+    return float(intersection / union)
+
+
+def test_rotated_iou_pairs_agree_with_opencv() -> None:
+    """The vectorised clip against OpenCV on 2,000 random pairs (OpenCV works in float32),
+    and exactly on shared edges, containment and coincidence."""
+    rng = np.random.default_rng(7)
+    first, second = random_grasps(rng, 2000), random_grasps(rng, 2000)
+    ours = geometry.rotated_iou_pairs(first, second)
+    reference = np.array([opencv_iou(a, b) for a, b in zip(first, second, strict=True)])
+    assert (reference > 0).sum() > 500  # most pairs overlap, some do not
+    np.testing.assert_allclose(ours, reference, atol=1e-3)  # float32 on thin slivers
+    assert np.median(np.abs(ours - reference)) < 1e-6
+    square = [0.0, 0.0, 2.0, 2.0, 0.0]
+    cases = {
+        "same": ([10.0, 10.0, 5.0, 3.0, 0.3], [10.0, 10.0, 5.0, 3.0, 0.3], 1.0),
+        "half": (square, [1.0, 0.0, 2.0, 2.0, 0.0], 1 / 3),
+        "touching": (square, [2.0, 0.0, 2.0, 2.0, 0.0], 0.0),
+        "inside": ([0.0, 0.0, 4.0, 4.0, 0.0], [0.0, 0.0, 2.0, 2.0, 0.5], 0.25),
+        "crossed": ([0.0, 0.0, 4.0, 2.0, 0.0], [0.0, 0.0, 4.0, 2.0, math.pi / 2], 1 / 3),
+        "reversed": (square, [0.0, 0.0, 2.0, 2.0, math.pi], 1.0),
+    }
+    for name, (a, b, expected) in cases.items():
+        assert geometry.rotated_iou_pairs([a], [b])[0] == pytest.approx(expected, abs=1e-12), name
+    assert geometry.rotated_iou_matrix(first[:7], second[:5]) == pytest.approx(
+        np.stack([geometry.rotated_iou(row, second[:5]) for row in first[:7]])
+    )
+    assert geometry.rotated_iou_matrix(first[:0], second[:5]).shape == (0, 5)
+
+
+def test_the_match_matrix_is_each_prediction_matched_alone() -> None:
+    rng = np.random.default_rng(11)
+    predictions = geometry.to_grasp_anything(random_grasps(rng, 30, spread=20.0))
+    truths = geometry.to_grasp_anything(random_grasps(rng, 40, spread=20.0))
+    matrix = grasp_match_matrix(predictions, truths)
+    assert matrix.shape == (30, 40) and matrix.any()
+    for row, prediction in zip(matrix, predictions, strict=True):
+        np.testing.assert_array_equal(row, grasp_matches(prediction, truths))
+    assert grasp_match_matrix(predictions, np.zeros((0, 5))).shape == (30, 0)
