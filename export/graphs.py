@@ -93,6 +93,12 @@ def decoder_output_keys(decoder_outputs: dict[str, torch.Tensor]) -> list[str]:
 def _save(program: torch.onnx.ONNXProgram | None, path: Path) -> None:
     if program is None:
         raise RuntimeError(f"torch.onnx.export returned no program for {path.name}")
+    # The exporter annotates every node with debugging metadata that includes Python object
+    # addresses (`<function sym_float at 0x7f...>`), so two exports of one checkpoint differed
+    # byte for byte; without it an export is reproducible and its card's sha256 stable.
+    for graph in (program.model.graph, *program.model.functions.values()):
+        for node in graph.all_nodes():
+            node.metadata_props.clear()
     # One self-contained file per graph: simpler to hash, ship and load than external data.
     program.save(str(path), external_data=False)
 

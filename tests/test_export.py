@@ -237,6 +237,14 @@ def test_command_line_exports_every_registered_model(
         assert card["calibration"]["score_temperature"] == 2.0
         assert card["training"]["step"] == 7 and card["interim"] is True
         assert max(card["parity"]["grasp_network"]["max_abs_diff"].values()) <= 1e-4
+    # Exports are reproducible: the same checkpoint gives the same graphs byte for byte (the
+    # exporter's per-node debug metadata, which held Python object addresses, is dropped).
+    again = tmp_path / "again" / "maskgrasp"
+    status = export_main(["--checkpoint", str(tmp_path / "maskgrasp.pt"), "--out", str(again)])
+    assert status == 0, capsys.readouterr().err[-2000:]
+    first = tmp_path / "models" / "maskgrasp"
+    for graph in sorted(path.name for path in first.glob("*.onnx")):
+        assert (first / graph).read_bytes() == (again / graph).read_bytes(), graph
 
 
 def test_the_card_counts_the_samples_each_stage_saw() -> None:

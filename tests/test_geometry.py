@@ -90,7 +90,7 @@ def test_rotated_nms_keeps_distinct_grasps() -> None:
 
 
 def test_rotated_nms_equals_greedy_rotated_iou() -> None:
-    """NMS reuses every grasp's corners and radius; it must keep exactly what a greedy loop
+    """NMS reads one IoU matrix of the best few grasps; it must keep exactly what a greedy loop
     over rotated_iou keeps (the service's answers may not change with the speed-up)."""
     rng = np.random.default_rng(3)
     for trial in range(200):
