@@ -16,7 +16,8 @@ bilinear), so the warp itself never antialiases. `prefilter` can: a Gaussian blu
 before a downscaling warp, sigma = c / scale source pixels (the card's `preprocess.antialias` c;
 0 = none; from sigma ≥ REDUCE_FROM whole blocks are averaged first, so a 4K frame costs ~1/7
 of a full-size blur). Without it a 416² picture and the same scene in a 640×480 frame alias
-differently in the downscale, and the model's near-tied top grasps follow the aliasing (docs/results.md).
+differently in the downscale, and the model's near-tied top grasps follow the aliasing
+(docs/results.md).
 
     python -m maskgrasp.preprocess IMAGE [frame] [ANTIALIAS]   # the input's shape and statistics
 """

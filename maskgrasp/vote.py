@@ -10,9 +10,9 @@ as one batch, so the cost is about K model runs.
 `consensus` turns the K rankings into one: the candidates are each copy's best few grasps; a
 candidate's score is the mean over copies of the best calibrated probability among that copy's
 top SUPPORTERS grasps that match it by the benchmark's criterion (angle ≤ 30°, IoU > 0.25:
-maskgrasp.metrics.grasp_match_matrix), a copy without such a grasp counting 0. A grasp most copies
-rank high wins over one that a single copy puts first; the score stays a probability. Numpy
-only (maskgrasp.pipeline uses it).
+maskgrasp.metrics.grasp_match_matrix, all pairs in one call), a copy without such a grasp
+counting 0. A grasp most copies rank high wins over one that a single copy puts first; the score
+stays a probability. Numpy only (maskgrasp.pipeline uses it).
 
     python -m maskgrasp.vote   # the offsets of each vote count
 """
