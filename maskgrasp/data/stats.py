@@ -30,7 +30,7 @@ from maskgrasp.data.phrasing import prompt_kind
 from maskgrasp.data.scene import GENERATOR_V2, Scene
 from maskgrasp.data.vocabulary import mentions_unseen
 from maskgrasp.geometry import to_grasp_anything
-from maskgrasp.metrics import grasp_success
+from maskgrasp.metrics import grasp_match_matrix
 
 THRESHOLDS = {
     "fraction_scenes_3plus_objects": (">=", 0.60),
@@ -145,6 +145,7 @@ def _random_success(
             continue
         gt_labels = to_grasp_anything(fact.target_grasps)
         rows, cols = np.nonzero(fact.object_mask)
+        predictions = []
         for _ in range(draws):
             if on_mask:
                 pick = rng.integers(len(rows))
@@ -152,8 +153,8 @@ def _random_success(
             else:
                 x, y = rng.uniform(0, width), rng.uniform(0, height)
             w, h = sizes[rng.integers(len(sizes))]
-            prediction = np.array([x, y, w, h, rng.uniform(-90, 90)])
-            outcomes.append(grasp_success(prediction, gt_labels))
+            predictions.append([x, y, w, h, rng.uniform(-90, 90)])
+        outcomes += grasp_match_matrix(np.array(predictions), gt_labels).any(axis=1).tolist()
     return float(np.mean(outcomes)) if outcomes else float("nan")
 
 
