@@ -96,9 +96,11 @@ def _save(program: torch.onnx.ONNXProgram | None, path: Path) -> None:
     # The exporter annotates every node with debugging metadata that includes Python object
     # addresses (`<function sym_float at 0x7f...>`), so two exports of one checkpoint differed
     # byte for byte; without it an export is reproducible and its card's sha256 stable.
-    for graph in (program.model.graph, *program.model.functions.values()):
-        for node in graph.all_nodes():
-            node.metadata_props.clear()
+    nodes = list(program.model.graph.all_nodes())
+    for function in program.model.functions.values():
+        nodes += function.all_nodes()
+    for node in nodes:
+        node.metadata_props.clear()
     # One self-contained file per graph: simpler to hash, ship and load than external data.
     program.save(str(path), external_data=False)
 

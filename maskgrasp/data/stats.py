@@ -138,7 +138,7 @@ def _random_success(
     facts: list[PromptFacts], sizes: np.ndarray, shape: tuple, draws: int, on_mask: bool, seed: int
 ) -> float:
     rng = np.random.default_rng(seed)
-    outcomes = []
+    outcomes: list[bool] = []
     height, width = shape
     for fact in facts:
         if fact.object_mask is None or len(fact.target_grasps) == 0:
@@ -154,7 +154,8 @@ def _random_success(
                 x, y = rng.uniform(0, width), rng.uniform(0, height)
             w, h = sizes[rng.integers(len(sizes))]
             predictions.append([x, y, w, h, rng.uniform(-90, 90)])
-        outcomes += grasp_match_matrix(np.array(predictions), gt_labels).any(axis=1).tolist()
+        matched = grasp_match_matrix(np.array(predictions), gt_labels)  # [draws, G]
+        outcomes.extend(bool(row.any()) for row in matched)
     return float(np.mean(outcomes)) if outcomes else float("nan")
 
 
