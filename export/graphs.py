@@ -94,10 +94,13 @@ def _save(program: torch.onnx.ONNXProgram | None, path: Path) -> None:
     if program is None:
         raise RuntimeError(f"torch.onnx.export returned no program for {path.name}")
     # The exporter annotates every node with debugging metadata that includes Python object
-    # addresses (`<function sym_float at 0x7f...>`), so two exports of one checkpoint differed
-    # byte for byte; without it an export is reproducible and its card's sha256 stable.
+    # addresses (`<function sym_float at 0x7f...>`) and the graph with its shape constraints
+    # printed in hash order (PYTHONHASHSEED), so two exports of one checkpoint differed byte
+    # for byte; without them an export is reproducible and its card's sha256 stable.
+    program.model.graph.metadata_props.clear()
     nodes = list(program.model.graph.all_nodes())
     for function in program.model.functions.values():
+        function.metadata_props.clear()
         nodes += function.all_nodes()
     for node in nodes:
         node.metadata_props.clear()

@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -237,11 +240,20 @@ def test_command_line_exports_every_registered_model(
         assert card["calibration"]["score_temperature"] == 2.0
         assert card["training"]["step"] == 7 and card["interim"] is True
         assert max(card["parity"]["grasp_network"]["max_abs_diff"].values()) <= 1e-4
-    # Exports are reproducible: the same checkpoint gives the same graphs byte for byte (the
-    # exporter's per-node debug metadata, which held Python object addresses, is dropped).
+    # Exports are reproducible: the same checkpoint gives the same graphs byte for byte, in
+    # another process with another hash seed too (the exporter's debug metadata, which held
+    # object addresses and hash-ordered shape constraints, is dropped).
     again = tmp_path / "again" / "maskgrasp"
-    status = export_main(["--checkpoint", str(tmp_path / "maskgrasp.pt"), "--out", str(again)])
-    assert status == 0, capsys.readouterr().err[-2000:]
+    command = [sys.executable, "-m", "export", "--checkpoint", str(tmp_path / "maskgrasp.pt")]
+    environment = {**os.environ, "PYTHONHASHSEED": "12345"}
+    done = subprocess.run(
+        [*command, "--out", str(again)],
+        env=environment,
+        cwd=Path(__file__).resolve().parents[1],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
     first = tmp_path / "models" / "maskgrasp"
     for graph in sorted(path.name for path in first.glob("*.onnx")):
         assert (first / graph).read_bytes() == (again / graph).read_bytes(), graph
