@@ -50,7 +50,7 @@ from maskgrasp.pipeline_types import (
     RawRanking,
     RequestOptions,
 )
-from maskgrasp.preprocess import fitted_input, prefilter
+from maskgrasp.preprocess import fitted_inputs
 from maskgrasp.sessions import SessionSettings, active_provider
 from maskgrasp.timing import median_ms
 
@@ -134,12 +134,9 @@ class GraspPipeline:
         copies (maskgrasp.vote)."""
         height, width = image.shape[:2]
         box = geometry.Letterbox.fit(width, height, self.input_size, self.card.resize)
-        # Every copy has the same scale, so one prefilter serves them all.
-        source, reduction = prefilter(image, box.scale, self.card.antialias)
-        copies = [
-            (fitted_input(source, copy, self.mean, self.std, reduction)[0], copy)
-            for copy in vote.shifted_letterboxes(box, votes)
-        ]
+        boxes = vote.shifted_letterboxes(box, votes)
+        inputs = fitted_inputs(image, boxes, self.mean, self.std, self.card.antialias)
+        copies = [(tensor[0], copy) for tensor, copy in zip(inputs, boxes, strict=True)]
         return Frame(copies[0][0], box, box.width, box.height, copies[1:])
 
     def frame_from_bytes(

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import sys
+from collections.abc import Sequence
 from typing import Any
 
 import cv2
@@ -167,8 +168,24 @@ def model_input(
     lookup of `normalise_uint8`."""
     height, width = image.shape[:2]
     box = Letterbox.fit(width, height, size, resize)
-    source, reduction = prefilter(image, box.scale, antialias)
-    return fitted_input(source, box, mean, std, reduction), box
+    return fitted_inputs(image, [box], mean, std, antialias)[0], box
+
+
+def fitted_inputs(
+    image: NDArray[Any],
+    boxes: Sequence[Letterbox],
+    mean: NDArray[Any],
+    std: NDArray[Any],
+    antialias: float = NO_ANTIALIAS,
+) -> list[FloatArray]:
+    """The picture through each of several letterboxes of one scale (`model_input`'s, or the
+    shift vote's copies of it: maskgrasp.vote) → one [1,3,Hi,Wi] input each, all from one
+    `prefilter` of the picture."""
+    scales = {box.scale for box in boxes}
+    if len(scales) != 1:
+        raise ValueError(f"one prefilter serves letterboxes of one scale, got {sorted(scales)}")
+    source, reduction = prefilter(image, scales.pop(), antialias)
+    return [fitted_input(source, box, mean, std, reduction) for box in boxes]
 
 
 def fitted_input(

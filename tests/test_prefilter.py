@@ -24,7 +24,13 @@ from maskgrasp.data.views import ViewRecipe, render_views
 from maskgrasp.geometry import FRAME, SQUARE, Letterbox
 from maskgrasp.model.registry import input_antialias
 from maskgrasp.pipeline import GraspPipeline
-from maskgrasp.preprocess import REDUCE_FROM, fitted_input, model_input, prefilter
+from maskgrasp.preprocess import (
+    REDUCE_FROM,
+    fitted_input,
+    fitted_inputs,
+    model_input,
+    prefilter,
+)
 from maskgrasp.recipe import load_recipe
 
 MEAN, STD = np.array(IMAGENET_MEAN), np.array(IMAGENET_STD)
@@ -188,6 +194,8 @@ def test_export_writes_the_prefilter_and_the_pipeline_serves_it(
     box = Letterbox.fit(150, 150, card.input_size, card.resize)
     expected, _ = model_input(picture, card.input_size, card.mean, card.std, card.resize, 0.5)
     np.testing.assert_array_equal(frame.model_input, expected[0])
+    with pytest.raises(ValueError, match="one scale"):
+        fitted_inputs(picture, [box, Letterbox.fit(300, 300, 224)], card.mean, card.std, 0.5)
     source, reduction = prefilter(picture, box.scale, 0.5)
     for tensor, copy in frame.shifted:
         expected_copy = fitted_input(source, copy, card.mean, card.std, reduction)
