@@ -1,5 +1,9 @@
 #!/usr/bin/env bash
 # Set up everything and run the whole test suite (what CI runs): lint, types, tests.
+# The tests run in two phases: first everything that only computes, on two pytest-xdist
+# workers (one test file per worker at a time: module fixtures are built once), then the
+# files that start servers, a Ray cluster, containers or a browser (the `serial` marker,
+# tests/conftest.py), alone. Extra arguments go to both phases; a phase they leave empty passes.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/install_system_tools.sh
@@ -8,4 +12,6 @@ scripts/install_system_tools.sh
 ruff check .
 ruff format --check .
 mypy maskgrasp service export bench maskgrasp_client
-python -m pytest -q "$@"
+phase() { python -m pytest -q "$@" || [ $? -eq 5 ]; }  # 5: nothing selected
+phase -n 2 --dist loadfile -m "not serial" "$@"
+phase -m serial "$@"

@@ -7,8 +7,11 @@
   waited on until /readyz answers 200; yields a `LiveServer` (base_url, process, log).
 - `start_server(model_dir, env=...)`: the same as a context manager, for tests that need other
   settings (thresholds, limits, faults).
+- the `serial` marker on every test of `SERIAL_FILES` (servers, a Ray cluster, containers, a
+  browser, deadlines): scripts/test.sh runs the rest on two pytest-xdist workers first, then
+  these alone, so no neighbour's CPU load turns a deadline into a failure.
 
-Run with the rest: ``python -m pytest -q tests``.
+Run with the rest: ``python -m pytest -q tests`` (serially), or ``scripts/test.sh`` as CI does.
 """
 
 from __future__ import annotations
@@ -32,6 +35,32 @@ import pytest
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MODEL_DIR = REPO_ROOT / "models" / "default"
 SERVER_START_TIMEOUT_S = 60.0
+# Test files that start servers (start_server, live_server, bench.load, Ray Serve, podman,
+# Chromium) or hold requests to deadlines; tests/test_suite_phases.py keeps the list complete.
+SERIAL_FILES = frozenset(
+    {
+        "test_bench_load.py",
+        "test_client.py",
+        "test_cluster.py",
+        "test_cluster_header.py",
+        "test_docker.py",
+        "test_draw.py",
+        "test_finetune_walkthrough.py",
+        "test_fuzz_schemathesis.py",
+        "test_page_chromium.py",
+        "test_reliability_concurrency.py",
+        "test_reliability_faults.py",
+        "test_reliability_inputs.py",
+        "test_reliability_limits.py",
+        "test_reliability_service.py",
+        "test_service_admission.py",
+        "test_service_api.py",
+        "test_service_config.py",
+        "test_service_faults.py",
+        "test_serving_pipeline.py",
+        "test_vote.py",
+    }
+)
 # Installed as sitecustomize in server processes: `import torch` raises there, so every live
 # server proves that the service and the runtime never import torch.
 BLOCK_TORCH_SOURCE = """\
@@ -48,6 +77,12 @@ class _NoTorch(importlib.abc.MetaPathFinder):
 
 sys.meta_path.insert(0, _NoTorch())
 """
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.path.name in SERIAL_FILES:
+            item.add_marker(pytest.mark.serial)
 
 
 def build_tiny_grasp_model(input_size: int = 64, text_dim: int = 32) -> Any:

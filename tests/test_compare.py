@@ -179,7 +179,7 @@ def test_scores_are_kept_and_reused_only_while_their_inputs_are_unchanged(
     workspace: Path,
 ) -> None:
     """`--score-only` scores into the cache; the full run takes a cached score (here marked, to
-    tell it from a fresh one) while the checkpoint is the same and rescores a changed one."""
+    tell it from a fresh one) while the checkpoint is the same; a changed one is rescored."""
     from bench import compare
 
     manifest, cache = workspace / "compare.toml", workspace / "cache"
@@ -210,7 +210,9 @@ def test_scores_are_kept_and_reused_only_while_their_inputs_are_unchanged(
         changed = build_model("ggcnn_text", {"input_size": 128}).eval()
         saved = torch.load(workspace / "ggcnn.pt", map_location="cpu", weights_only=False)
         torch.save({**saved, "state_dict": changed.state_dict()}, workspace / "ggcnn.pt")
-        assert "marked" not in ggcnn_accuracy()  # a new checkpoint is scored afresh
+        # A new checkpoint is scored afresh (the full run reads the cache as --score-only does).
+        compare.run(manifest, True, results_dir, markdown, None, cache, {"ggcnn_text"})
+        assert "marked" not in json.loads((cache / "ggcnn_text.json").read_text())["accuracy"]
     finally:
         (workspace / "ggcnn.pt").write_bytes(original)
 

@@ -204,7 +204,11 @@ def test_command_line_exports_every_registered_model(
     calibration.write_text(json.dumps({"presence_threshold": 0.4, "score_temperature": 2.0}))
     names = registered_models()
     assert "maskgrasp" in names
-    for name in names:
+    # The correspondence ablation is maskgrasp's network under another loss weight: the same
+    # graphs, so one export stands for both.
+    twin, original = build_model("maskgrasp_no_cor", {}), build_model("maskgrasp", {})
+    assert type(twin) is type(original) and config_dict(twin) == config_dict(original)
+    for name in [name for name in names if name != "maskgrasp_no_cor"]:
         # The offline ImageNet backbone, as every real export has: a random one gives nearly
         # constant feature maps whose ties flip the in-graph proposal top-k between runtimes.
         wanted = {"text_dim": 32, "pretrained_backbone": True}

@@ -31,7 +31,9 @@ def session(path: Path) -> ort.InferenceSession:
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 
-@pytest.mark.parametrize(("proposal_version", "stride4_channels"), [(1, None), (2, None), (2, 8)])
+# The first proposal decode, and the second with the stride-4 maps narrowed as the shipped
+# recipe has them (at full width the graph is the same less one 1x1 convolution).
+@pytest.mark.parametrize(("proposal_version", "stride4_channels"), [(1, None), (2, 8)])
 def test_encode_image_and_decode_match_onnxruntime(
     tmp_path: Path, proposal_version: int, stride4_channels: int | None
 ) -> None:
