@@ -89,6 +89,9 @@ case "${1:-}" in
       IMAGE="$CLUSTER_IMAGE"
     fi
     podman build --format docker "${PODMAN_FLAGS[@]}" "${LIMITS[@]}" "${build_args[@]}" -t "$IMAGE" -f Dockerfile .
+    # Each rebuild leaves the previous image untagged; on a machine that builds often those
+    # filled the disk. Dangling images only: the current images' layers stay as the build cache.
+    podman image prune -f >/dev/null
     ;;
   run)
     port="${2:-8000}"

@@ -9,6 +9,7 @@ cd "$(dirname "$0")/.."
 scripts/install_system_tools.sh
 [ -x .venv/bin/python ] || scripts/setup_dev.sh
 . .venv/bin/activate
+echo "disk: $(df -h --output=avail . | tail -1 | tr -d ' ') free here, $(df -h --output=avail /tmp | tail -1 | tr -d ' ') in /tmp"
 ruff check .
 ruff format --check .
 mypy maskgrasp service export bench maskgrasp_client
