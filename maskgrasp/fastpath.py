@@ -28,7 +28,7 @@ from torch.nn.attention import SDPBackend, sdpa_kernel
 
 from maskgrasp.data.augment import CameraSimulation
 from maskgrasp.data.items import Augmentation
-from maskgrasp.data.novel_names import NovelNames
+from maskgrasp.data.novel_names import NovelNames, UnknownNouns
 from maskgrasp.data.pool import ViewPool, ViewSource, feature_key
 from maskgrasp.data.pool_batches import PoolDataset, collate_pool, split_frozen
 from maskgrasp.data.pool_images import RenderedViews, collate_pool_images
@@ -159,7 +159,13 @@ def make_pool_loader(
 ) -> Iterator[dict[str, Any]]:
     """The pool's samples in StepSampler order; from RenderedViews the same ones, as images."""
     seed, renamed = int(recipe["data"]["seed"]), int(recipe["data"]["novel_names"])
-    dataset = PoolDataset(pool, seed, NovelNames(renamed, seed) if renamed else None)
+    unknown = float(recipe["data"]["unknown_nouns"])
+    dataset = PoolDataset(
+        pool,
+        seed,
+        NovelNames(renamed, seed) if renamed else None,
+        UnknownNouns(unknown) if unknown else None,
+    )
     sampler = StepSampler(len(dataset), batch_size, seed, rank, world, step, encode_epoch=True)
     collate = collate_pool_images if isinstance(pool, RenderedViews) else collate_pool
     return step_loader(dataset, sampler, batch_size, int(recipe["data"]["workers"]), collate)

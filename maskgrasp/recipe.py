@@ -60,6 +60,10 @@ DEFAULT_RECIPE: dict[str, Any] = {
         # (maskgrasp.data.novel_names; pool-view training: the fast path and data.views =
         # "pool"). 0 = every name taught. An experiment that did not help (docs/training.md).
         "novel_names": 0,
+        # Share of the prompts whose target alone has its colour that call it by the colour and a
+        # novel word instead of its name (maskgrasp.data.novel_names.UnknownNouns; pool-view
+        # training). 0 = off.
+        "unknown_nouns": 0.0,
     },
     "model": {"name": "maskgrasp", "config": {}},
     "text": {"path": "", "max_tokens": 32, "embedding_cache": ""},

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from maskgrasp.data.categories import SEEN_CATEGORIES
+from maskgrasp.data.views import ScenePrompt
 from maskgrasp.data.vocabulary import NOUN_CATEGORIES, SEEN, WORDS
 
 # Everyday objects the generator never draws or names (checked against its vocabulary).
@@ -104,6 +105,46 @@ class NovelNames:
             return chosen[owner]
 
         return _NOUNS.sub(swap, text)
+
+
+@dataclass
+class UnknownNouns:
+    """With probability `rate`, a prompt whose target alone has its colour calls it by that
+    colour and a novel word ("the mug on the left" of a scene's only red object becomes "the
+    red thimble on the left").
+
+    An Unseen test prompt's noun is one the model never learned; when its colour alone names the
+    target (~40% of benchmark v1's Unseen prompts, bench.unseen_ceiling), the colour is the
+    answer, yet the shipped model follows the noun to a Seen look-alike or a twin of another
+    colour more often than not. Here a noun the model cannot know comes with a colour that is
+    always right, so an unfamiliar noun teaches it to read the colour. Prompts without a noun
+    of the target's category ("the one with a stem") and absent prompts are left as they are.
+    """
+
+    rate: float
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.rate <= 1.0:
+            raise ValueError(f"data.unknown_nouns must be in [0, 1], got {self.rate}")
+
+    def rename(self, text: str, prompt: ScenePrompt, rng: np.random.Generator) -> str:
+        colour = prompt.unique_colour
+        if colour is None or self.rate == 0.0 or rng.random() >= self.rate:
+            return text
+        word = NOVEL_WORDS[int(rng.integers(len(NOVEL_WORDS)))]
+        renamed = False
+
+        def swap(match: re.Match[str]) -> str:
+            nonlocal renamed
+            # "orange" is a colour too: the colour word before a noun is not the noun.
+            if match.group(1) == colour or prompt.category not in NOUN_CATEGORIES[match.group(1)]:
+                return match.group(0)
+            renamed = True
+            before = text[: match.start()].split()
+            return word if before and before[-1].lower() == colour else f"{colour} {word}"
+
+        result = _NOUNS.sub(swap, text)
+        return result if renamed else text
 
 
 if __name__ == "__main__":

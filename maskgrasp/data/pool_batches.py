@@ -13,7 +13,7 @@ import torch
 from torch.utils.data import Dataset
 
 from maskgrasp.data.items import pad_ragged
-from maskgrasp.data.novel_names import NovelNames
+from maskgrasp.data.novel_names import NovelNames, UnknownNouns
 from maskgrasp.data.pool import ViewSource
 from maskgrasp.data.views import BACKGROUND, prompt_targets, prompt_text
 from maskgrasp.model.maskgrasp import FrozenFeatures
@@ -24,12 +24,26 @@ class PoolDataset(Dataset):
 
     The prompt is drawn from (seed, epoch, view), so a resumed run or another rank draws the
     same one; items carry the cached frozen features instead of an image. With `novel`, the
-    prompts that name its categories say a novel word instead (maskgrasp.data.novel_names).
+    prompts that name its categories say a novel word instead, and with `unknown` some prompts
+    name their target by its colour and a novel word (maskgrasp.data.novel_names).
     """
 
-    def __init__(self, pool: ViewSource, seed: int, novel: NovelNames | None = None):
-        self.pool, self.seed, self.novel = pool, seed, novel
+    def __init__(
+        self,
+        pool: ViewSource,
+        seed: int,
+        novel: NovelNames | None = None,
+        unknown: UnknownNouns | None = None,
+    ):
+        self.pool, self.seed, self.novel, self.unknown = pool, seed, novel, unknown
         self.meta = pool.feature_meta()
+        if unknown is not None:
+            scenes = range(min(64, pool.recipe.num_scenes))
+            if all(p.unique_colour is None for s in scenes for p in pool.scene_prompts(s)):
+                raise ValueError(
+                    "data.unknown_nouns needs the prompts' target colours, which this pool's "
+                    "prompts lack (built before they were stored): delete the pool and rebuild"
+                )
 
     def __len__(self) -> int:
         return self.pool.recipe.num_views
@@ -48,6 +62,8 @@ class PoolDataset(Dataset):
         text = prompt_text(prompt, read.flipped)
         if self.novel is not None:
             text = self.novel.rename(text, rng)
+        if self.unknown is not None:
+            text = self.unknown.rename(text, prompt, rng)
         return {
             "frozen": torch.from_numpy(read.features),
             "gt_instance_ids": torch.from_numpy(read.instance_ids),

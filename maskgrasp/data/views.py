@@ -80,6 +80,9 @@ class ScenePrompt:
     object_index: int | None  # None: the named object is absent
     group: int  # NO_PART for the whole object, else the index of its (object, part) grasps
     category: str
+    # The target's colour when no other object in the scene has it (the colour alone names the
+    # target; maskgrasp.data.novel_names.UnknownNouns), else None.
+    unique_colour: str | None = None
 
 
 @dataclass
@@ -110,6 +113,14 @@ def tagged_grasps(scene: Scene) -> np.ndarray:
     return np.concatenate(rows) if rows else np.zeros((0, 7))
 
 
+def unique_colour(scene: Scene, index: int | None) -> str | None:
+    """Object `index`'s colour if no other object of the scene shares it."""
+    if index is None:
+        return None
+    colour = scene.objects[index].colour
+    return colour if [o.colour for o in scene.objects].count(colour) == 1 else None
+
+
 def scene_prompts(scene: Scene) -> list[ScenePrompt]:
     groups = {pair: g for g, pair in enumerate(part_groups(scene))}
     return [
@@ -118,6 +129,7 @@ def scene_prompts(scene: Scene) -> list[ScenePrompt]:
             p.object_index,
             NO_PART if p.part is None else groups[(p.object_index, p.part)],  # type: ignore[index]
             p.category,
+            unique_colour(scene, p.object_index),
         )
         for p in scene.prompts
     ]
