@@ -11,25 +11,31 @@ counted by that object's relation to the target and by the official success crit
 - other object: a Seen object that is not the target (in the Unseen split, a Seen distractor,
   often the target's look-alike).
 
+With --by-clue the Unseen split is also counted by what names its target when the Unseen name
+is of no help (bench.unseen_ceiling): its colour alone, elimination of the Seen objects alone,
+or neither (a guess among Unseen objects).
+
     python -m bench.miss_sites --checkpoint runs/maskgrasp/model.pt \
-        --data data/bench_v1/test --limit 800 [--json results/miss_sites.json]
+        --data data/bench_v1/test --limit 800 [--by-clue] [--json results/miss_sites.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-from collections import Counter
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from bench.unseen_ceiling import clue, folder_colours
 from maskgrasp.data.categories import UNSEEN_CATEGORIES
 from maskgrasp.data.dataset import GraspAnythingDataset
 from maskgrasp.evaluate import predict_in_batches, score_sample
 from maskgrasp.predictors import CheckpointPredictor
 
+CLUES = ("colour", "elimination", "guess")
 SITES = (
     "target object, success",
     "target object, missed",
@@ -62,12 +68,22 @@ def site_of(
     return "other Unseen object" if names[nearest] in UNSEEN_CATEGORIES else "other object"
 
 
+def shares(counts: Counter[str]) -> dict[str, float]:
+    total = max(1, sum(counts.values()))
+    return {"prompts": float(sum(counts.values()))} | {s: counts[s] / total for s in SITES}
+
+
 def miss_sites(
-    predictor: Any, dataset: GraspAnythingDataset, limit: int, radius: float
-) -> dict[str, float]:
-    """Share of present prompts per site (SITES), over the first `limit` present prompts."""
+    predictor: Any, dataset: GraspAnythingDataset, limit: int, radius: float, by_clue: bool = False
+) -> dict[str, dict[str, float]]:
+    """Share of present prompts per site (SITES) over the first `limit` present prompts: "all",
+    and with `by_clue` per clue of bench.unseen_ceiling too."""
     present = [i for i in range(len(dataset)) if dataset.samples[i].present][:limit]
-    counts: Counter[str] = Counter()
+    seen = set((dataset.index.benchmark or {}).get("seen_categories", []))
+    if by_clue and not seen:
+        raise SystemExit(f"{dataset.index.root}: --by-clue needs benchmark.json's Seen categories")
+    colours = folder_colours(dataset.index.root, dataset.index.scenes) if by_clue else {}
+    counts: dict[str, Counter[str]] = defaultdict(Counter)
     for i, raw, (rects, scores, presence) in predict_in_batches(predictor, dataset, present):
         sample = dataset.samples[i]
         assert sample.object_index is not None  # present prompts only
@@ -77,9 +93,10 @@ def miss_sites(
         if site == "target object":
             success = score_sample(raw, rects, scores, presence, 1).success
             site += ", success" if success else ", missed"
-        counts[site] += 1
-    total = max(1, sum(counts.values()))
-    return {"prompts": float(sum(counts.values()))} | {s: counts[s] / total for s in SITES}
+        counts["all"][site] += 1
+        if by_clue:
+            counts[clue(sample, names, colours[sample.scene], seen)][site] += 1
+    return {group: shares(counts[group]) for group in ("all", *CLUES) if group in counts}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,16 +105,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data", type=Path, default=Path("data/bench_v1/test"))
     parser.add_argument("--limit", type=int, default=800, help="present prompts per split")
     parser.add_argument("--radius", type=float, default=12.0, help="source pixels")
+    parser.add_argument("--by-clue", action="store_true", help="Unseen split by clue too")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     predictor = CheckpointPredictor(args.checkpoint)
-    report = {
+    groups = {
         split: miss_sites(
-            predictor, GraspAnythingDataset(args.data / split), args.limit, args.radius
+            predictor,
+            GraspAnythingDataset(args.data / split),
+            args.limit,
+            args.radius,
+            by_clue=args.by_clue and split == "unseen",
         )
         for split in ("seen", "unseen")
     }
-    print(f"| site | {' | '.join(report)} |\n|---|---|---|")
+    report = {
+        (split if group == "all" else f"{split}, {group}"): shares
+        for split, by_group in groups.items()
+        for group, shares in by_group.items()
+    }
+    print(f"| site | {' | '.join(report)} |\n|" + "---|" * (len(report) + 1))
     for site in SITES:
         print(f"| {site} | " + " | ".join(f"{report[s][site]:.3f}" for s in report) + " |")
     print("| present prompts | " + " | ".join(f"{report[s]['prompts']:.0f}" for s in report) + " |")

@@ -70,18 +70,30 @@ def elimination_chance(
     return 1.0 / len(candidates)
 
 
+def clue(sample: SampleRecord, names: list[str], colours: list[str | None], seen: set[str]) -> str:
+    """What names the target when its name is of no help: "colour", "elimination" or "guess"."""
+    if elimination_chance(sample, names, colours, seen) < 1.0:
+        return "guess"
+    return "colour" if prompt_colour(sample.prompt, sample.category) else "elimination"
+
+
+def folder_colours(folder: Path, scenes: list[str]) -> dict[str, list[str | None]]:
+    """Every scene's object colours, from its caption."""
+    return {
+        scene: object_colours(
+            *read_scene_description(folder / "scene_description" / f"{scene}.pkl")
+        )
+        for scene in scenes
+    }
+
+
 def unseen_ceiling(folder: Path) -> dict[str, float]:
     """Mean elimination chance over the folder's present prompts, overall and per prompt kind."""
     index = index_folder(folder)
     if index.benchmark is None:
         raise SystemExit(f"{folder}: no benchmark.json, so the Seen categories are unknown")
     seen = set(index.benchmark["seen_categories"])
-    colours = {
-        scene: object_colours(
-            *read_scene_description(folder / "scene_description" / f"{scene}.pkl")
-        )
-        for scene in index.scenes
-    }
+    colours = folder_colours(folder, index.scenes)
     by_kind: dict[str, list[float]] = defaultdict(list)
     for sample in index.samples:
         if sample.present:

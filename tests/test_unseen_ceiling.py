@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from bench.unseen_ceiling import elimination_chance, main, object_colours, unseen_ceiling
+from bench.unseen_ceiling import clue, elimination_chance, main, object_colours, unseen_ceiling
 from maskgrasp.data.layout import SampleRecord, index_folder
 from maskgrasp.data.synth import generate_folder
 
@@ -36,6 +36,16 @@ def test_the_colour_of_an_orange_is_not_its_name() -> None:
     names, colours = ["orange", "key"], ["orange", "blue"]
     assert chance("Give me the orange.", names, colours) == 0.5
     assert chance("Give me the orange orange.", names, colours) == 1.0
+
+
+def test_clue_says_what_names_the_target_without_its_name() -> None:
+    def clue_of(prompt: str, names: list[str], colours: list[str | None]) -> str:
+        sample = SampleRecord("s_0", "s", prompt, names[0], 0, None, "object")
+        return clue(sample, names, colours, SEEN)
+
+    assert clue_of("Grab the red ladle.", ["ladle", "comb"], ["red", "blue"]) == "colour"
+    assert clue_of("Grab the ladle.", ["ladle", "spoon"], ["red", "blue"]) == "elimination"
+    assert clue_of("Grab the ladle.", ["ladle", "comb"], ["red", "blue"]) == "guess"
 
 
 def test_captions_give_each_object_its_own_colour_in_order() -> None:
