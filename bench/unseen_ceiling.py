@@ -106,7 +106,7 @@ def unseen_ceiling(folder: Path) -> dict[str, float]:
         raise SystemExit(f"{folder}: no present prompts")
     report = {f"ceiling ({kind})": sum(v) / len(v) for kind, v in by_kind.items()}
     report["present prompts"] = float(len(by_kind["all"]))
-    report["resolved by elimination"] = sum(c == 1.0 for c in by_kind["all"]) / len(by_kind["all"])
+    report["resolved outright"] = sum(c == 1.0 for c in by_kind["all"]) / len(by_kind["all"])
     return report
 
 

@@ -62,7 +62,7 @@ def test_generated_unseen_folder(tmp_path: Path) -> None:
     present = [s for s in index.samples if s.present]
     alone = [s for s in present if sum(n not in seen for n in index.object_names[s.scene]) == 1]
     assert report["present prompts"] == len(present) > 0
-    assert report["resolved by elimination"] >= len(alone) / len(present)
+    assert report["resolved outright"] >= len(alone) / len(present)
     assert 0.0 < report["ceiling (all)"] <= 1.0
     out = tmp_path / "ceiling.json"
     assert main(["--data", str(folder), "--json", str(out)]) == 0
