@@ -120,9 +120,9 @@ def main(argv: list[str] | None = None) -> int:
         for split in ("seen", "unseen")
     }
     report = {
-        (split if group == "all" else f"{split}, {group}"): shares
+        (split if group == "all" else f"{split}, {group}"): figures
         for split, by_group in groups.items()
-        for group, shares in by_group.items()
+        for group, figures in by_group.items()
     }
     print(f"| site | {' | '.join(report)} |\n|" + "---|" * (len(report) + 1))
     for site in SITES:

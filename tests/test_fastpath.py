@@ -21,6 +21,7 @@ import pytest
 import torch
 
 from maskgrasp.data import pool as pool_module
+from maskgrasp.data.novel_names import UnknownNouns
 from maskgrasp.data.pool import ViewPool, feature_key
 from maskgrasp.data.pool_batches import PoolDataset, collate_pool, ids_to_masks, split_frozen
 from maskgrasp.data.scene import GENERATOR_V1
@@ -146,6 +147,25 @@ def _fast_recipe(tmp_path: Path, *extra: str) -> dict:
             *extra,
         ],
     )
+
+
+def test_unknown_nouns_refuse_a_pool_whose_prompts_lack_colours(
+    tmp_path: Path, model: torch.nn.Module
+) -> None:
+    recipe = ViewRecipe(num_scenes=2, views_per_scene=2, input_size=128)
+    pool = _built_pool(tmp_path, model, recipe, "float16")
+    assert pool.prompts_carry_colours()
+    PoolDataset(pool, seed=0, unknown=UnknownNouns(0.5))  # accepted
+    # As a pool built before the prompts carried their target's colour stores them:
+    for chunk in (pool.dir / "prompts").glob("*.json"):
+        stored = json.loads(chunk.read_text())
+        legacy = [[{k: v for k, v in p.items() if k != "unique_colour"} for p in s] for s in stored]
+        chunk.write_text(json.dumps(legacy))
+    older = ViewPool(tmp_path, recipe, pool.feature_key)
+    assert not older.prompts_carry_colours()
+    assert PoolDataset(older, seed=0)[0]["prompt"]  # it still trains without the option
+    with pytest.raises(ValueError, match="unknown_nouns"):
+        PoolDataset(older, seed=0, unknown=UnknownNouns(0.5))
 
 
 def test_a_fast_path_run_resumes_and_logs_its_coverage(tmp_path: Path) -> None:

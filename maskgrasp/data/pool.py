@@ -138,6 +138,7 @@ class ViewSource(Protocol):
     recipe: ViewRecipe
 
     def feature_meta(self) -> dict[str, Any]: ...
+    def prompts_carry_colours(self) -> bool: ...
     def scene_prompts(self, scene: int) -> list[ScenePrompt]: ...
     def read_view(self, view: int, meta: dict[str, Any]) -> ViewRead: ...
 
@@ -151,6 +152,7 @@ class ViewPool:
         self.feature_key = feature_key
         self._arrays: dict[str, np.ndarray] = {}
         self._prompts: list[list[ScenePrompt]] | None = None
+        self._prompts_carry_colours = True
         self.setup: dict[str, float] = {}  # what preparing it cost in this process (fastpath)
 
     # ----------------------------------------------------------------- files
@@ -207,8 +209,15 @@ class ViewPool:
             for chunk in self.chunks():
                 stored = json.loads((self.dir / "prompts" / f"{chunk:05d}.json").read_text())
                 scenes += [[ScenePrompt(**p) for p in scene] for scene in stored]
+                if any("unique_colour" not in p for scene in stored for p in scene):
+                    self._prompts_carry_colours = False
             self._prompts = scenes
         return self._prompts
+
+    def prompts_carry_colours(self) -> bool:
+        """Whether the stored prompts have `unique_colour` (pools built before it lack it)."""
+        self.prompts()
+        return self._prompts_carry_colours
 
     def scene_prompts(self, scene: int) -> list[ScenePrompt]:
         """One scene's prompts (PoolDataset's reader; RenderedViews renders them instead)."""

@@ -37,13 +37,11 @@ class PoolDataset(Dataset):
     ):
         self.pool, self.seed, self.novel, self.unknown = pool, seed, novel, unknown
         self.meta = pool.feature_meta()
-        if unknown is not None:
-            scenes = range(min(64, pool.recipe.num_scenes))
-            if all(p.unique_colour is None for s in scenes for p in pool.scene_prompts(s)):
-                raise ValueError(
-                    "data.unknown_nouns needs the prompts' target colours, which this pool's "
-                    "prompts lack (built before they were stored): delete the pool and rebuild"
-                )
+        if unknown is not None and not pool.prompts_carry_colours():
+            raise ValueError(
+                "data.unknown_nouns needs the prompts' target colours, which this pool's "
+                "prompts lack (built before they were stored): delete the pool and rebuild"
+            )
 
     def __len__(self) -> int:
         return self.pool.recipe.num_views

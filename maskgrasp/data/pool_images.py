@@ -49,6 +49,9 @@ class RenderedViews:
     def feature_meta(self) -> dict[str, Any]:
         return {}
 
+    def prompts_carry_colours(self) -> bool:
+        return True  # rendered by today's scene_prompts
+
     def scene_prompts(self, scene: int) -> list[ScenePrompt]:
         return self._scene(scene)[1]
 
