@@ -61,6 +61,9 @@ class MaskGraspConfig:
     # proposal can be compared with the others ("the left cup").
     context_layers: int = 1
     dropout: float = 0.0
+    # Object tokens (maskgrasp/model/object_tokens.py): each proposal also reads its whole
+    # object, pooled over the soft instance mask the segmentation head predicts around it.
+    object_tokens: bool = False
     # Ablation switch: without segmentation features (F^seg, z^seg and L_cor disappear).
     use_segmentation: bool = True
     # Experimental settings a recipe names explicitly ([model.config.extra]); any other key

@@ -25,6 +25,7 @@ from maskgrasp.geometry import FRAME
 from maskgrasp.model.attention import MaskGuidedAttention
 from maskgrasp.model.backbone import TAP_CHANNELS, Backbone
 from maskgrasp.model.config import MaskGraspConfig
+from maskgrasp.model.object_tokens import ObjectTokens
 from maskgrasp.model.proposal_head import GRASPABILITY, ProposalHead, cell_centres
 from maskgrasp.model.roi import sample_rectangles
 from maskgrasp.model.scoring_head import ScoringHead
@@ -68,6 +69,16 @@ class MaskGrasp(nn.Module):
             if config.use_segmentation
             else None
         )
+        self.object_tokens = None
+        if config.object_tokens:
+            assert config.use_segmentation, "object tokens read the instance segmentation"
+            pooled = (
+                config.segmentation_channels
+                + TAP_CHANNELS[0]
+                + TAP_CHANNELS[1]
+                + self.proposal_head.feature_channels
+            )
+            self.object_tokens = ObjectTokens(pooled, d)
         self.text_projection = nn.Sequential(nn.Linear(config.text_dim, d), nn.LayerNorm(d))
         self.attention = MaskGuidedAttention(
             d, config.num_heads, config.use_segmentation, config.dropout
@@ -162,11 +173,8 @@ class MaskGrasp(nn.Module):
             ],
             dim=-1,
         )  # [B,M,7]
-        vision_tokens = self.vision_norm(
-            self.roi_projection(vision_features) + self.geometry_projection(geometry)
-        )  # F^vis [B,M,d]
+        vision_tokens = self.roi_projection(vision_features) + self.geometry_projection(geometry)
         outputs = {
-            "vision_tokens": vision_tokens,
             "proposal_rects": proposal_rects,
             # Where grasps are likely, on the input's grid: it also tells the decoder that grid
             # (a camera frame's input need not be square) for its attention map.
@@ -192,6 +200,15 @@ class MaskGrasp(nn.Module):
             outputs["segmentation_tokens"] = self.segmentation_projection(segmentation_sampled)
             outputs["pred_foreground"] = foreground
             outputs["pred_instance_embedding"] = embeddings
+            if self.object_tokens is not None:
+                vision_tokens = vision_tokens + self.object_tokens(
+                    [segmentation_features, taps[0], taps[1], proposal_features],
+                    foreground,
+                    embeddings,
+                    rects[..., :2],
+                    SEGMENTATION_STRIDE,
+                )  # [B,M,d]
+        outputs["vision_tokens"] = self.vision_norm(vision_tokens)  # F^vis [B,M,d]
         return outputs
 
     def encode_image(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
