@@ -19,27 +19,13 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from maskgrasp.model.roi import sample_points
+
 # Halfway between the farthest a cell of the same object should lie from its centre (the pull
 # margin, 0.5) and the nearest a cell of another object should (2 x 1.5 push - 0.5 pull).
 MEMBERSHIP_RADIUS = 1.5
 MEMBERSHIP_SHARPNESS = 4.0
 OBJECT_GEOMETRY = 3  # log area in cells, centroid x and y over the map's width and height
-
-
-def sample_points(feature_map: torch.Tensor, points: torch.Tensor, stride: int) -> torch.Tensor:
-    """Features [B,C,H,W] (one cell per `stride` input pixels) at points [B,M,2] -> [B,M,C]."""
-    height, width = feature_map.shape[-2:]
-    normalised = torch.stack(
-        [
-            points[..., 0] * (2.0 / (width * stride)) - 1.0,
-            points[..., 1] * (2.0 / (height * stride)) - 1.0,
-        ],
-        dim=-1,
-    ).unsqueeze(2)  # [B,M,1,2]
-    sampled = F.grid_sample(
-        feature_map, normalised, mode="bilinear", padding_mode="border", align_corners=False
-    )  # [B,C,M,1]
-    return sampled.squeeze(-1).transpose(1, 2)  # [B,M,C]
 
 
 def object_weights(
@@ -50,7 +36,8 @@ def object_weights(
 ) -> torch.Tensor:
     """Foreground logits [B,H,W], instance embeddings [B,E,H,W] and proposal centres [B,M,2]
     in input pixels -> each proposal's soft object mask over the cells, [B,M,H*W] in 0..1."""
-    at_centre = sample_points(embeddings, centres, stride)  # [B,M,E]
+    at_centre = sample_points(embeddings, centres.unsqueeze(2), stride)  # [B,E,M,1]
+    at_centre = at_centre.squeeze(-1).transpose(1, 2)  # [B,M,E]
     cells = embeddings.flatten(2)  # [B,E,H*W]
     squared = (
         (at_centre * at_centre).sum(-1, keepdim=True)

@@ -33,6 +33,19 @@ def rectangle_sample_points(
     return torch.stack([points_x, points_y], dim=-1)  # [B,M,G,2]
 
 
+def sample_points(feature_map: torch.Tensor, points: torch.Tensor, stride: int) -> torch.Tensor:
+    """Features [B,C,Hf,Wf], one cell per `stride` input pixels, bilinearly at points
+    [B,M,G,2] (x, y) in input pixels -> [B,C,M,G]. The input need not be square."""
+    height, width = feature_map.shape[-2:]
+    # Pixel 0 is the image's left edge, which align_corners=False maps to -1.
+    points_x = points[..., 0] * (2.0 / (width * stride)) - 1.0  # [B,M,G]
+    points_y = points[..., 1] * (2.0 / (height * stride)) - 1.0  # [B,M,G]
+    normalised = torch.stack([points_x, points_y], dim=-1)  # [B,M,G,2]
+    return F.grid_sample(
+        feature_map, normalised, mode="bilinear", padding_mode="zeros", align_corners=False
+    )  # [B,C,M,G]
+
+
 def sample_rectangles(
     feature_map: torch.Tensor,
     rects: torch.Tensor,
@@ -42,15 +55,9 @@ def sample_rectangles(
 ) -> torch.Tensor:
     """Features [B,C,Hf,Wf], one cell per `stride` input pixels, inside rectangles [B,M,5] in
     input pixels -> [B,M,C*Gw*Gh]. The input need not be square (Wf*stride x Hf*stride)."""
-    batch, channels, height, width = feature_map.shape
+    batch, channels = feature_map.shape[:2]
     num_rects = rects.shape[1]
     points = rectangle_sample_points(rects, grid, context_scale)  # [B,M,G,2]
-    # Pixel 0 is the image's left edge, which align_corners=False maps to -1.
-    points_x = points[..., 0] * (2.0 / (width * stride)) - 1.0  # [B,M,G]
-    points_y = points[..., 1] * (2.0 / (height * stride)) - 1.0  # [B,M,G]
-    normalised = torch.stack([points_x, points_y], dim=-1)  # [B,M,G,2]
-    sampled = F.grid_sample(
-        feature_map, normalised, mode="bilinear", padding_mode="zeros", align_corners=False
-    )  # [B,C,M,G]
+    sampled = sample_points(feature_map, points, stride)  # [B,C,M,G]
     sampled = sampled.permute(0, 2, 1, 3)  # [B,M,C,G]
     return sampled.reshape(batch, num_rects, channels * grid[0] * grid[1])  # [B,M,C*G]
