@@ -186,8 +186,9 @@ def test_a_fast_path_run_resumes_and_logs_its_coverage(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_a_bf16_trunk_ends_a_short_run_within_two_percent_of_fp32(tmp_path: Path) -> None:
     """The shipped long recipe's model, train.precision = "bf16" against fp32, each view seen
-    about as often as in the long recipe (~2 times). Many passes over a few views (64 scenes,
-    25 epochs) are another regime: there bf16 ended 4.5-7% above fp32 (docs/training.md)."""
+    about twice. Many passes over a few views (64 scenes, 25 epochs) are another regime: there
+    bf16 ended 4.5-7% above fp32 in training loss (docs/training.md); the long recipe passes ~19
+    times over 20,000 views, whose held-out figures are what judges it."""
 
     def final_loss(precision: str) -> float:
         recipe = load_recipe(
