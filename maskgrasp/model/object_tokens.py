@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from maskgrasp.model.proposal_head import cell_centres
 from maskgrasp.model.roi import sample_points
 
 # Halfway between the farthest a cell of the same object should lie from its centre (the pull
@@ -57,12 +58,9 @@ def pool_objects(features: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
     mass = weights.sum(-1, keepdim=True)  # [B,M,1]
     safe_mass = mass.clamp(min=1e-3)
     mean = torch.bmm(weights, features.flatten(2).transpose(1, 2)) / safe_mass  # [B,M,C]
-    ys = (torch.arange(height, dtype=features.dtype, device=features.device) + 0.5) / height
-    xs = (torch.arange(width, dtype=features.dtype, device=features.device) + 0.5) / width
-    grid_x = xs.view(1, width).expand(height, width).reshape(1, 1, height * width)  # [1,1,H*W]
-    grid_y = ys.view(height, 1).expand(height, width).reshape(1, 1, height * width)  # [1,1,H*W]
-    centroid_x = (weights * grid_x).sum(-1, keepdim=True) / safe_mass  # [B,M,1]
-    centroid_y = (weights * grid_y).sum(-1, keepdim=True) / safe_mass  # [B,M,1]
+    centres = cell_centres(height, width, 1, features).reshape(2, 1, 1, height * width)
+    centroid = (weights * centres).sum(-1, keepdim=True) / safe_mass  # [2,B,M,1] in cells
+    centroid_x, centroid_y = centroid[0] / width, centroid[1] / height  # [B,M,1] each
     return torch.cat([mean, torch.log1p(mass), centroid_x, centroid_y], dim=-1)  # [B,M,C+3]
 
 
