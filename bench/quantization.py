@@ -5,7 +5,7 @@ A quantised artifact may lose at most 0.01 H and must keep the same top-1 grasp 
 
     # int8 text encoder: the shipped folder against the fp32 training checkpoint
     python -m bench.quantization --checkpoint runs/maskgrasp_long/model.pt --model models/default \
-        --data data/bench_v1/test --limit 400 --json results/quantization.json
+        --data data/bench_v1/test --json results/quantization.json --require-rule
     # int8 image encoder: an export.image_int8 folder against the fp32 folder, plus model time
     python -m bench.quantization --reference-model models/default --model build/default_int8 \
         --data data/bench_v1/test --json results/image_int8.json [--require-rule]

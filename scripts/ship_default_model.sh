@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Turn the trained MaskGrasp run into the shipped models/default: calibrate on the held-out
 # validation split, evaluate on benchmark v1 (Seen / Unseen / H, absent targets), export to ONNX
-# with the int8 text encoder, check the quantised artifact against the fp32 checkpoint, and ship
-# the int8 image encoder only if it keeps the rule for quantised artifacts.
+# with the int8 text encoder and the int8 image encoder each only where it keeps the rule for
+# quantised artifacts (targets.md) against its fp32 reference.
 #   scripts/ship_default_model.sh [RUN_DIR]     (default runs/maskgrasp_long, the shipped run)
 # Then scripts/shipped_figures.sh measures what docs/results.md reports of the shipped model.
 # ANTIALIAS (default 0.5) is the prefilter the model is calibrated, evaluated and served with
@@ -21,11 +21,26 @@ python -m maskgrasp.calibration --checkpoint "$run/model.pt" --data data/bench_v
 python -m maskgrasp.evaluate --data data/bench_v1/test --checkpoint "$run/model.pt" --split all \
   --calibration results/calibration.json --json results/maskgrasp_default_eval.json \
   --antialias "$antialias"
-python -m export --checkpoint "$run/model.pt" --out models/default --quantize-text int8 \
-  --metrics results/maskgrasp_default_eval.json --calibration results/calibration.json \
-  --antialias "$antialias"
+export_default() {
+  python -m export --checkpoint "$run/model.pt" --out models/default "$@" \
+    --metrics results/maskgrasp_default_eval.json --calibration results/calibration.json \
+    --antialias "$antialias"
+}
+# int8 text encoder, shipped only if it keeps targets.md's rule on the full test sets (a
+# 400-prompt sample once read 96.9% where all 3,467 prompts read 97.8%); else fp32 text.
+export_default --quantize-text int8
+set +e
 python -m bench.quantization --checkpoint "$run/model.pt" --model models/default \
-  --data data/bench_v1/test --limit "${QUANTIZATION_LIMIT:-400}" --json results/quantization.json
+  --data data/bench_v1/test ${QUANTIZATION_LIMIT:+--limit "$QUANTIZATION_LIMIT"} \
+  --json results/quantization.json --require-rule
+verdict=$?
+set -e
+case "$verdict" in
+  0) ;;
+  3) echo "int8 text encoder misses the rule (results/quantization.json): shipping fp32 text"
+     export_default ;;
+  *) exit "$verdict" ;;
+esac
 # int8 image encoder (export.image_int8, calibrated on the validation split): quantised into
 # build/, shipped only if it keeps targets.md's rule (H loss <= 0.01, same top-1 >= 97%).
 python -m export.image_int8 --model models/default --calibration-data data/bench_v1/val \
