@@ -157,6 +157,7 @@ def test_every_comparison_recipe_has_one_budget_and_one_pool() -> None:
         assert r["data"]["views"] == "pool", name
         assert (r["data"]["pool_scenes"], r["data"]["views_per_scene"]) == (10000, 2), name
         assert r["data"]["generator"] == "maskgrasp-synth-2.0.0", name
+        assert r["data"]["unknown_nouns"] == recipes["maskgrasp"]["data"]["unknown_nouns"], name
     for name in COMPARISON[1:3]:  # the ablations: the main run's segmentation extractor
         assert recipes[name]["train"]["extractor_from"] == "runs/maskgrasp/segmentation_last.pt"
 
@@ -167,11 +168,12 @@ EXPERIMENTS = {
     "maskgrasp_centre": {("loss", "listwise_centre_focus")},
     "maskgrasp_names": {("loss", "name_contrast_weight"), ("loss", "name_contrast_prompts")},
 }
-# What every experiment changes besides: its name and folder, and the shared extractor in place
-# of its own segmentation stage.
+# What every experiment changes besides: its name and folder, the shared extractor in place of
+# its own segmentation stage, and data.unknown_nouns pinned at 0, the setting it was measured at.
 EXPERIMENT_FRAME = {
     ("run", "name"),
     ("run", "out_dir"),
+    ("data", "unknown_nouns"),
     ("segmentation", "steps"),
     ("train", "extractor_from"),
 }
@@ -189,3 +191,4 @@ def test_each_experiment_recipe_changes_only_its_own_setting() -> None:
         }
         assert changed == setting | EXPERIMENT_FRAME, name
         assert recipe["train"]["extractor_from"] == "runs/maskgrasp/segmentation_last.pt"
+        assert recipe["data"]["unknown_nouns"] == 0.0, name
