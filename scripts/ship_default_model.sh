@@ -26,33 +26,33 @@ export_default() {
     --metrics results/maskgrasp_default_eval.json --calibration results/calibration.json \
     --antialias "$antialias"
 }
-# int8 text encoder, shipped only if it keeps targets.md's rule on the full test sets (a
-# 400-prompt sample once read 96.9% where all 3,467 prompts read 97.8%); else fp32 text.
+# Does a quantised artifact keep targets.md's rule (H loss <= 0.01, same top-1 >= 97%) on the
+# test sets? bench.quantization --require-rule exits 0 (holds) or 3 (misses); anything else
+# stops the script.
+keeps_rule() {
+  local verdict=0
+  python -m bench.quantization --data data/bench_v1/test --require-rule "$@" || verdict=$?
+  case "$verdict" in
+    0) return 0 ;;
+    3) return 1 ;;
+    *) exit "$verdict" ;;
+  esac
+}
+# int8 text encoder, shipped only if it keeps the rule on the full test sets (a 400-prompt
+# sample once read 96.9% where all 3,467 prompts read 97.8%); else fp32 text.
 export_default --quantize-text int8
-set +e
-python -m bench.quantization --checkpoint "$run/model.pt" --model models/default \
-  --data data/bench_v1/test ${QUANTIZATION_LIMIT:+--limit "$QUANTIZATION_LIMIT"} \
-  --json results/quantization.json --require-rule
-verdict=$?
-set -e
-case "$verdict" in
-  0) ;;
-  3) echo "int8 text encoder misses the rule (results/quantization.json): shipping fp32 text"
-     export_default ;;
-  *) exit "$verdict" ;;
-esac
+if ! keeps_rule --checkpoint "$run/model.pt" --model models/default \
+  ${QUANTIZATION_LIMIT:+--limit "$QUANTIZATION_LIMIT"} --json results/quantization.json; then
+  echo "int8 text encoder misses the rule (results/quantization.json): shipping fp32 text"
+  export_default
+fi
 # int8 image encoder (export.image_int8, calibrated on the validation split): quantised into
-# build/, shipped only if it keeps targets.md's rule (H loss <= 0.01, same top-1 >= 97%).
+# build/, shipped only if it keeps the rule against the fp32 image encoder.
 python -m export.image_int8 --model models/default --calibration-data data/bench_v1/val \
   --out build/default_int8
-set +e
-python -m bench.quantization --reference-model models/default --model build/default_int8 \
-  --data data/bench_v1/test ${IMAGE_INT8_LIMIT:+--limit "$IMAGE_INT8_LIMIT"} \
-  --json results/image_int8.json --require-rule
-verdict=$?
-set -e
-case "$verdict" in
-  0) cp build/default_int8/image_encoder_int8.onnx build/default_int8/card.json models/default/ ;;
-  3) echo "int8 image encoder misses the rule (results/image_int8.json): models/default keeps fp32" ;;
-  *) exit "$verdict" ;;
-esac
+if keeps_rule --reference-model models/default --model build/default_int8 \
+  ${IMAGE_INT8_LIMIT:+--limit "$IMAGE_INT8_LIMIT"} --json results/image_int8.json; then
+  cp build/default_int8/image_encoder_int8.onnx build/default_int8/card.json models/default/
+else
+  echo "int8 image encoder misses the rule (results/image_int8.json): models/default keeps fp32"
+fi
