@@ -67,6 +67,7 @@ def view_recipe(recipe: dict[str, Any], input_size: int) -> ViewRecipe:
         augmentation=Augmentation(enabled=augment),
         camera=CameraSimulation(enabled=augment and bool(data["camera"])),
         antialias=float(data["antialias"]),
+        unfamiliar=float(data["unfamiliar_objects"]),
     )
 
 

@@ -64,6 +64,9 @@ DEFAULT_RECIPE: dict[str, Any] = {
         # novel word instead of its name (maskgrasp.data.novel_names.UnknownNouns; pool-view
         # training). 0 = off.
         "unknown_nouns": 0.0,
+        # Share of the pool's Seen scenes given one unfamiliar object (random shape, called by a
+        # novel word; others get an absent prompt for one): maskgrasp.data.unfamiliar. 0 = off.
+        "unfamiliar_objects": 0.0,
     },
     "model": {"name": "maskgrasp", "config": {}},
     "text": {"path": "", "max_tokens": 32, "embedding_cache": ""},

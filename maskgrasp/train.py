@@ -182,6 +182,8 @@ def run_stage(
     batch_size = int(settings["batch_size"])
     # The pool's samples: cached features (fast path), else images rendered (data.views="pool").
     views = rendered_views(recipe, input_size) if stage == "grasp" and pool is None else pool
+    if stage == "grasp" and views is None and float(recipe["data"]["unfamiliar_objects"]):
+        raise ValueError('data.unfamiliar_objects needs pool views (fast path or views = "pool")')
     loader = (
         make_pool_loader(views, recipe, batch_size, step, rank, world)
         if views is not None

@@ -313,17 +313,25 @@ def _composition_ok(split: str, categories: list[str]) -> bool:
 
 
 def generate_scene(
-    seed: int, split: str, index: int, size: int = IMAGE_SIZE, version: str | None = None
+    seed: int,
+    split: str,
+    index: int,
+    size: int = IMAGE_SIZE,
+    version: str | None = None,
+    unfamiliar: float = 0.0,
 ) -> Scene:
     """Render scene `index` of the (seed, split) stream; same arguments → identical arrays.
 
     `version` picks the generator ("1.1.0" = benchmark v1, "2.0.0" = maskgrasp.data.scene_v2);
-    None means GENERATOR_VERSION.
+    None means GENERATOR_VERSION. `unfamiliar`: v2's training-only unfamiliar objects
+    (maskgrasp.data.unfamiliar).
     """
     if generator_version(version) == GENERATOR_V2:
         from maskgrasp.data.scene_v2 import generate_scene_v2  # it builds on this module
 
-        return generate_scene_v2(seed, split, index, size)
+        return generate_scene_v2(seed, split, index, size, unfamiliar)
+    if unfamiliar:
+        raise ValueError("unfamiliar objects need generator v2 (data.generator)")
     rng = np.random.default_rng([seed, SPLIT_CODES[split], index])
     for _ in range(10):
         names = _choose_categories(rng, split)

@@ -24,6 +24,7 @@ Run ``python -m maskgrasp.data.scene_v2 OUT.png`` to render a sheet of scenes.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 import cv2
@@ -41,6 +42,7 @@ from maskgrasp.data.backgrounds import (
 )
 from maskgrasp.data.camera import expose, tilt, view_table, warp_placed
 from maskgrasp.data.lighting import light_scene
+from maskgrasp.data.novel_names import NOVEL_WORDS
 from maskgrasp.data.render import rasterize
 from maskgrasp.data.scene import (
     ABSENT_FRACTION,
@@ -55,6 +57,8 @@ from maskgrasp.data.scene import (
     scene_object,
 )
 from maskgrasp.data.shapes import PlacedObject, place
+from maskgrasp.data.unfamiliar import ABSENT_PROBABILITY as UNFAMILIAR_ABSENT_PROBABILITY
+from maskgrasp.data.unfamiliar import UNFAMILIAR, name_unfamiliar
 from maskgrasp.data.vocabulary import BY_NAME, SEEN, UNSEEN, categories_for
 
 OBJECT_COUNT_WEIGHTS = {1: 0.04, 2: 0.1, 3: 0.2, 4: 0.22, 5: 0.18, 6: 0.14, 7: 0.08, 8: 0.04}
@@ -163,9 +167,18 @@ def _inside(quad: np.ndarray | None, point: tuple[float, float]) -> bool:
     return cv2.pointPolygonTest(contour, (float(point[0]), float(point[1])), False) > 0
 
 
-def generate_scene_v2(seed: int, split: str, index: int, size: int = 416) -> Scene:
-    """Scene `index` of the (seed, split) stream of generator v2; deterministic."""
+def generate_scene_v2(
+    seed: int, split: str, index: int, size: int = 416, unfamiliar: float = 0.0
+) -> Scene:
+    """Scene `index` of the (seed, split) stream of generator v2; deterministic.
+
+    `unfamiliar` > 0 (training only, Seen scenes): with that probability one unfamiliar
+    object joins the table, else sometimes an absent prompt asks for one
+    (maskgrasp.data.unfamiliar); both are called by one novel word of the scene's own."""
+    if unfamiliar and split != "seen":
+        raise ValueError("unfamiliar objects are for Seen (training) scenes only")
     rng = np.random.default_rng([seed, SPLIT_CODES[split], index, 2])
+    with_unfamiliar = bool(unfamiliar) and rng.random() < unfamiliar
     homography = tilt(rng, size)
     table_kind, top = table_top(rng, size)
     if rng.random() < PAPER_PROBABILITY:
@@ -175,6 +188,12 @@ def generate_scene_v2(seed: int, split: str, index: int, size: int = 416) -> Sce
     floor = draw_bin(rng, top, rng.uniform(150, size - 150, size=2)) if layout == "bin" else None
     for _ in range(10):
         names = _choose_categories(rng, split)
+        if with_unfamiliar:  # in a random slot; on a full table it takes one's place
+            slot = int(rng.integers(len(names) + 1))
+            if len(names) < max(OBJECT_COUNT_WEIGHTS):
+                names.insert(slot, UNFAMILIAR)
+            else:
+                names[min(slot, len(names) - 1)] = UNFAMILIAR
         placed, layers, id_map, part_map, lies_on = _place_objects(
             rng, names, size, layout, homography, floor
         )
@@ -220,9 +239,17 @@ def generate_scene_v2(seed: int, split: str, index: int, size: int = 416) -> Sce
     count = int(expected) + int(rng.random() < expected - int(expected))
     for text, category, kind in phrasing.absent_phrases(rng, split, referents, count):
         prompts.append(Prompt(text, category, None, kind=f"absent-{kind}"))
+    lacks_one = unfamiliar and UNFAMILIAR not in [o.category for o in objects]
+    if lacks_one and rng.random() < UNFAMILIAR_ABSENT_PROBABILITY:
+        text = phrasing.target_prompt(rng, UNFAMILIAR, None)
+        prompts.append(Prompt(text, UNFAMILIAR, None, kind="absent-name"))
     caption = prompt_text.caption(rng, [(o.colour, o.category) for o in objects], table_kind)
     if bin_name:
         caption = f"{caption[:-1]}, with a {bin_name}."
+    if unfamiliar:
+        word = NOVEL_WORDS[int(rng.integers(len(NOVEL_WORDS)))]
+        caption, *texts = name_unfamiliar([caption, *(p.text for p in prompts)], word)
+        prompts = [dataclasses.replace(p, text=t) for p, t in zip(prompts, texts, strict=True)]
     sid = scene_id(seed, split, index, GENERATOR_V2)
     return Scene(sid, image, objects, prompts, caption, table_kind)
 

@@ -45,6 +45,7 @@ class ViewRecipe:
     augmentation: Augmentation = field(default_factory=lambda: Augmentation(enabled=True))
     camera: CameraSimulation = field(default_factory=CameraSimulation)
     antialias: float = NO_ANTIALIAS  # maskgrasp.preprocess.prefilter before the letterbox warp
+    unfamiliar: float = 0.0  # share of scenes with an unfamiliar object (maskgrasp.data.unfamiliar)
 
     @property
     def num_views(self) -> int:
@@ -58,6 +59,8 @@ class ViewRecipe:
         if values["antialias"] == NO_ANTIALIAS:
             # Pools rendered before views could be prefiltered keep their keys (and features).
             del values["antialias"]
+        if values["unfamiliar"] == 0.0:
+            del values["unfamiliar"]  # likewise for pools rendered before unfamiliar objects
         return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()[:16]
 
     @classmethod
@@ -145,7 +148,13 @@ def source_id_map(scene: Scene) -> np.ndarray:
 
 def render_views(recipe: ViewRecipe, scene_index: int) -> tuple[list[View], list[ScenePrompt]]:
     """The recipe's K views of scene `scene_index` and the scene's prompts (unmirrored)."""
-    scene = generate_scene(recipe.seed, recipe.split, scene_index, version=recipe.generator)
+    scene = generate_scene(
+        recipe.seed,
+        recipe.split,
+        scene_index,
+        version=recipe.generator,
+        unfamiliar=recipe.unfamiliar,
+    )
     grasps = tagged_grasps(scene)
     views = []
     ids = source_id_map(scene)

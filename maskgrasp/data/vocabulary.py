@@ -26,6 +26,7 @@ import numpy as np
 from maskgrasp.data import objects_home as home
 from maskgrasp.data import objects_misc as misc
 from maskgrasp.data.categories import ANY_COLOUR, BRIGHT, CATEGORIES, UNSEEN_CATEGORIES, Category
+from maskgrasp.data.unfamiliar import UNFAMILIAR, unfamiliar_object
 
 
 @dataclass(frozen=True)
@@ -160,6 +161,10 @@ NEW_CATEGORIES: tuple[Category, ...] = (
 )  # fmt: skip
 CATEGORIES_V2: tuple[Category, ...] = CATEGORIES + NEW_CATEGORIES
 BY_NAME: dict[str, Category] = {category.name: category for category in CATEGORIES_V2}
+# Training's unfamiliar objects (maskgrasp.data.unfamiliar, data.unfamiliar_objects): a category
+# no split draws, whose placeholder noun each scene replaces by a novel word.
+BY_NAME[UNFAMILIAR] = Category(UNFAMILIAR, unfamiliar_object, ANY_COLOUR)
+WORDS[UNFAMILIAR] = Words((UNFAMILIAR,), UNFAMILIAR)
 UNSEEN: tuple[str, ...] = UNSEEN_CATEGORIES
 SEEN: tuple[str, ...] = tuple(c.name for c in CATEGORIES_V2 if c.name not in UNSEEN)
 
@@ -187,7 +192,7 @@ def categories_for(split: str) -> tuple[str, ...]:
     if split == "unseen":
         return UNSEEN
     if split == "all":
-        return tuple(BY_NAME)
+        return tuple(c.name for c in CATEGORIES_V2)
     raise ValueError(f"split must be seen, unseen or all, got {split!r}")
 
 
