@@ -9,6 +9,8 @@
 # find the machine otherwise quiet.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# The project environment (scripts/setup_dev.sh), also when started detached (setsid nohup).
+[ -n "${VIRTUAL_ENV:-}" ] || . .venv/bin/activate
 # maskgrasp first: the ablations start from its segmentation stage (train.extractor_from).
 order=(maskgrasp maskgrasp_no_cor maskgrasp_no_seg baseline_ggcnn_text baseline_clip_fusion
   baseline_grconvnet_text)

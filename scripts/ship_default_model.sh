@@ -11,6 +11,8 @@
 # Writes the benchmark folders of docs/data.md first where they are missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# The project environment (scripts/setup_dev.sh), also when started detached (setsid nohup).
+[ -n "${VIRTUAL_ENV:-}" ] || . .venv/bin/activate
 run="${1:-runs/maskgrasp_long}"
 antialias="${ANTIALIAS:-0.5}"
 mkdir -p results docs/figures

@@ -6,6 +6,8 @@
 #   scripts/shipped_figures.sh [MODEL_DIR]      (default models/default)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# The project environment (scripts/setup_dev.sh), also when started detached (setsid nohup).
+[ -n "${VIRTUAL_ENV:-}" ] || . .venv/bin/activate
 model="${1:-models/default}"
 scripts/benchmark_data.sh
 for name in v1 v2; do
