@@ -30,6 +30,7 @@ from maskgrasp.preprocess import NO_ANTIALIAS, pixel_centre_warp
 
 NO_PART = -1
 BACKGROUND = 255  # id-map value of pixels on no object
+KEY_NEUTRAL_DEFAULTS: dict[str, float] = {"antialias": NO_ANTIALIAS, "unfamiliar": 0.0}
 
 
 @dataclass(frozen=True)
@@ -56,11 +57,11 @@ class ViewRecipe:
 
     def key(self) -> str:
         values = self.to_dict()
-        if values["antialias"] == NO_ANTIALIAS:
-            # Pools rendered before views could be prefiltered keep their keys (and features).
-            del values["antialias"]
-        if values["unfamiliar"] == 0.0:
-            del values["unfamiliar"]  # likewise for pools rendered before unfamiliar objects
+        # Fields added after pools were first rendered leave the key out at their default, so
+        # those pools keep their keys (and features).
+        for name, default in KEY_NEUTRAL_DEFAULTS.items():
+            if values[name] == default:
+                del values[name]
         return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()[:16]
 
     @classmethod
