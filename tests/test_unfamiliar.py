@@ -4,6 +4,8 @@ generator's default scenes and the existing pools' keys as they were."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -13,7 +15,10 @@ from maskgrasp.data.scene_v2 import generate_scene_v2
 from maskgrasp.data.unfamiliar import UNFAMILIAR, unfamiliar_object
 from maskgrasp.data.views import ViewRecipe
 from maskgrasp.data.vocabulary import SEEN, UNSEEN, _contains, categories_for, mentions_unseen
-from maskgrasp.recipe import DEFAULT_RECIPE
+from maskgrasp.recipe import DEFAULT_RECIPE, load_recipe
+from maskgrasp.train import train
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def test_every_unfamiliar_object_can_be_grasped_and_is_new_each_time() -> None:
@@ -78,3 +83,24 @@ def test_only_generator_v2_seen_scenes_take_them() -> None:
         generate_scene_v2(0, "unseen", 0, unfamiliar=0.5)
     with pytest.raises(ValueError, match="generator v2"):
         generate_scene(0, "seen", 0, version="1.1.0", unfamiliar=0.5)
+
+
+def test_training_refuses_them_where_the_grasp_stage_reads_the_on_the_fly_stream(
+    tmp_path: Path,
+) -> None:
+    recipe = load_recipe(
+        REPO / "configs" / "smoke.toml",
+        [
+            f"run.out_dir={tmp_path / 'run'}",
+            "data.fast_path=false",  # and data.views = "": the stream, which draws no pool views
+            "data.generator=maskgrasp-synth-2.0.0",
+            "data.unfamiliar_objects=0.3",
+            "data.num_scenes=4",
+            "segmentation.steps=1",
+            "segmentation.batch_size=2",
+            "train.steps=1",
+            "train.batch_size=2",
+        ],
+    )
+    with pytest.raises(ValueError, match="unfamiliar_objects needs pool views"):
+        train(recipe)
