@@ -54,6 +54,8 @@ from maskgrasp.text import TextEncoder
 from maskgrasp.warmstart import initial_weights, load_extractor
 
 GRASP_LOSS_KEYS = ("grasp", "correspondence", "proposal_heat", "presence", "positive_fraction")
+# Data options only the pool's views carry (maskgrasp.data.pool_batches, maskgrasp.fastpath).
+POOL_ONLY_DATA_OPTIONS = ("unfamiliar_objects", "unknown_nouns", "novel_names")
 
 
 # ------------------------------------------------------------------ state
@@ -182,8 +184,12 @@ def run_stage(
     batch_size = int(settings["batch_size"])
     # The pool's samples: cached features (fast path), else images rendered (data.views="pool").
     views = rendered_views(recipe, input_size) if stage == "grasp" and pool is None else pool
-    if stage == "grasp" and views is None and float(recipe["data"]["unfamiliar_objects"]):
-        raise ValueError('data.unfamiliar_objects needs pool views (fast path or views = "pool")')
+    if stage == "grasp" and views is None:
+        # The on-the-fly stream draws none of these; silently training without them would
+        # report a recipe that never ran (e.g. the long recipe on CUDA, where the fast path is off).
+        for option in POOL_ONLY_DATA_OPTIONS:
+            if float(recipe["data"][option]):
+                raise ValueError(f'data.{option} needs pool views (fast path or views = "pool")')
     loader = (
         make_pool_loader(views, recipe, batch_size, step, rank, world)
         if views is not None

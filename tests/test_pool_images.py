@@ -192,3 +192,14 @@ def test_each_experiment_recipe_changes_only_its_own_setting() -> None:
         assert changed == setting | EXPERIMENT_FRAME, name
         assert recipe["train"]["extractor_from"] == "runs/maskgrasp/segmentation_last.pt"
         assert recipe["data"]["unknown_nouns"] == 0.0, name
+
+
+def test_the_shipped_long_recipe_reads_the_comparisons_pool_wherever_it_trains() -> None:
+    # views = "pool" keeps data.unknown_nouns in force where the fast path is off (CUDA).
+    long, short = (
+        load_recipe(REPO / "configs" / f"{n}.toml") for n in ("maskgrasp_long", "maskgrasp")
+    )
+    assert long["data"]["views"] == "pool"
+    assert float(long["data"]["unknown_nouns"]) > 0
+    size = int(long["model"]["config"]["input_size"])
+    assert view_recipe(long, size).key() == view_recipe(short, size).key()

@@ -85,8 +85,11 @@ def test_only_generator_v2_seen_scenes_take_them() -> None:
         generate_scene(0, "seen", 0, version="1.1.0", unfamiliar=0.5)
 
 
-def test_training_refuses_them_where_the_grasp_stage_reads_the_on_the_fly_stream(
-    tmp_path: Path,
+@pytest.mark.parametrize(
+    "option", ["data.unfamiliar_objects=0.3", "data.unknown_nouns=0.2", "data.novel_names=2"]
+)
+def test_training_refuses_pool_only_options_where_the_grasp_stage_reads_the_stream(
+    tmp_path: Path, option: str
 ) -> None:
     recipe = load_recipe(
         REPO / "configs" / "smoke.toml",
@@ -94,7 +97,7 @@ def test_training_refuses_them_where_the_grasp_stage_reads_the_on_the_fly_stream
             f"run.out_dir={tmp_path / 'run'}",
             "data.fast_path=false",  # and data.views = "": the stream, which draws no pool views
             "data.generator=maskgrasp-synth-2.0.0",
-            "data.unfamiliar_objects=0.3",
+            option,
             "data.num_scenes=4",
             "segmentation.steps=1",
             "segmentation.batch_size=2",
@@ -102,5 +105,5 @@ def test_training_refuses_them_where_the_grasp_stage_reads_the_on_the_fly_stream
             "train.batch_size=2",
         ],
     )
-    with pytest.raises(ValueError, match="unfamiliar_objects needs pool views"):
+    with pytest.raises(ValueError, match=f"{option.split('=')[0]} needs pool views"):
         train(recipe)
