@@ -96,6 +96,9 @@ DEFAULT_RECIPE: dict[str, Any] = {
         # BatchNorm keeps its statistics (eval mode) while the rest trains: read-back weights
         # have them folded away (export/readback.py), and small fine-tuning batches are noisy.
         "freeze_batchnorm": False,
+        # The grasp stage's final weights are an exponential moving average of its steps' with
+        # this decay (maskgrasp.train_state.weight_average); 0 = the last step's weights.
+        "ema_decay": 0.0,
     },
     "loss": dict(LOSS_DEFAULTS),
 }

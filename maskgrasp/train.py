@@ -48,9 +48,16 @@ from maskgrasp.fastpath import (
     uses_fast_path,
 )
 from maskgrasp.losses import maskgrasp_losses, segmentation_loss
-from maskgrasp.model.registry import build_model, config_dict
+from maskgrasp.model.registry import build_model
 from maskgrasp.recipe import load_recipe
 from maskgrasp.text import TextEncoder
+from maskgrasp.train_state import (
+    WeightAverage,
+    model_checkpoint,
+    save_last,
+    set_rng_state,
+    weight_average,
+)
 from maskgrasp.warmstart import initial_weights, load_extractor
 
 GRASP_LOSS_KEYS = ("grasp", "correspondence", "proposal_heat", "presence", "positive_fraction")
@@ -58,47 +65,9 @@ GRASP_LOSS_KEYS = ("grasp", "correspondence", "proposal_heat", "presence", "posi
 POOL_ONLY_DATA_OPTIONS = ("unfamiliar_objects", "unknown_nouns", "novel_names")
 
 
-# ------------------------------------------------------------------ state
-def rng_state() -> dict[str, Any]:
-    return {
-        "torch": torch.get_rng_state(),
-        "numpy": np.random.get_state(),
-        "python": random.getstate(),
-    }
-
-
-def set_rng_state(state: dict[str, Any]) -> None:
-    torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
-    random.setstate(state["python"])
-
-
 def unwrap(model: nn.Module) -> Any:
     """The model inside DDP; typed Any since models carry their own attributes (config, ...)."""
     return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
-
-
-def model_checkpoint(
-    model: nn.Module,
-    recipe: dict[str, Any],
-    text: TextEncoder,
-    stage: str,
-    step: int,
-    extra: dict[str, Any],
-) -> dict[str, Any]:
-    """What evaluation and export need: small, no optimiser, no text encoder weights."""
-    return {
-        "model_name": recipe["model"]["name"],
-        "config": config_dict(model),
-        "state_dict": model.state_dict(),
-        "stage": stage,
-        "step": step,
-        "text_encoder": text.describe(),
-        "recipe": recipe,
-        "data": {k: recipe["data"][k] for k in ("seed", "split", "num_scenes")},
-        "seed": recipe["run"]["seed"],
-        **extra,
-    }
 
 
 def make_optimizer(model: nn.Module, lr: float, weight_decay: float) -> torch.optim.Optimizer:
@@ -158,11 +127,18 @@ def run_stage(
         optimizer.load_state_dict(state["optimizer"])
         step = int(state["step"])
     if step >= total:
+        if stage == "grasp" and "weight_average" in state:
+            finished = WeightAverage(core, float(state["weight_average"]["decay"]))
+            finished.load_state_dict(state["weight_average"])
+            finished.copy_to(core)
         return
     fast = stage == "grasp" and uses_fast_path(recipe, core, device)
     channels_last = bool(train["channels_last"]) and stage == "grasp"
     if channels_last:
         core.to(memory_format=torch.channels_last)
+    average = weight_average(core, float(train["ema_decay"])) if stage == "grasp" else None
+    if average is not None and "weight_average" in state:
+        average.load_state_dict(state["weight_average"])
     pool = prepare_pool(recipe, core, text, rank, world) if fast else None
     if pool is not None and rank == 0:
         with (out_dir / "metrics.jsonl").open("a") as handle:
@@ -245,6 +221,8 @@ def run_stage(
         trainable = [p for p in core.parameters() if p.requires_grad]
         gradient_norm = torch.nn.utils.clip_grad_norm_(trainable, float(train["grad_clip"]))
         optimizer.step()
+        if average is not None:
+            average.update(core)
         step += 1
         for key, value in losses.items():
             window.setdefault(key, []).append(float(value.detach()))
@@ -275,8 +253,10 @@ def run_stage(
                 with log_path.open("a") as handle:
                     handle.write(json.dumps(record) + "\n")
         if rank == 0 and (step % int(train["checkpoint_every"]) == 0 or step == total):
-            save_last(core, optimizer, recipe, text, stage, step, out_dir)
+            save_last(core, optimizer, recipe, text, stage, step, out_dir, average)
     progress.close()
+    if average is not None:  # the run's final weights (model.pt) are the average
+        average.copy_to(core)
     state.clear()
     if rank == 0 and stage == "segmentation":
         # Kept apart from last.pt (which the grasp stage overwrites) so that other recipes with
@@ -284,23 +264,6 @@ def run_stage(
         shutil.copyfile(out_dir / "last.pt", out_dir / "segmentation_last.pt")
 
 
-def save_last(
-    model: nn.Module,
-    optimizer: torch.optim.Optimizer,
-    recipe: dict[str, Any],
-    text: TextEncoder,
-    stage: str,
-    step: int,
-    out_dir: Path,
-) -> None:
-    checkpoint = model_checkpoint(model, recipe, text, stage, step, {})
-    checkpoint.update({"optimizer": optimizer.state_dict(), "rng": rng_state()})
-    temporary = out_dir / "last.pt.tmp"
-    torch.save(checkpoint, temporary)
-    os.replace(temporary, out_dir / "last.pt")
-
-
-# ------------------------------------------------------------------ main
 def select_device(name: str, local_rank: int) -> torch.device:
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"

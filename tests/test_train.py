@@ -120,3 +120,38 @@ def test_a_run_starts_its_grasp_stage_from_another_runs_extractor(tmp_path: Path
         torch.testing.assert_close(final["state_dict"][key], extractor[key], rtol=0, atol=0)
     records = (tmp_path / "narrow" / "metrics.jsonl").read_text().splitlines()
     assert all(json.loads(line)["stage"] != "segmentation" for line in records)
+
+
+def test_the_weight_average_becomes_the_final_weights_and_resumes(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    small = [
+        f"run.out_dir={out}",
+        "segmentation.steps=1",
+        "train.checkpoint_every=1",
+        "train.ema_decay=0.5",
+        "data.num_scenes=4",
+        "data.pool_scenes=4",
+        f"data.pool_dir={tmp_path / 'pools'}",
+        "train.batch_size=2",
+        "segmentation.batch_size=2",
+    ]
+    train(load_recipe(SMOKE, [*small, "train.steps=2"]))
+    train(load_recipe(SMOKE, [*small, "train.steps=3"]))  # resumes with the saved average
+    last = torch.load(out / "last.pt", map_location="cpu", weights_only=False)
+    final = torch.load(out / "model.pt", map_location="cpu", weights_only=False)
+    average = last["weight_average"]
+    assert average["updates"] == 3
+    assert any(key.startswith("proposal") for key in average["weights"])
+    assert not any(key.startswith("backbone.features.0.0.weight") for key in average["weights"])
+    differs = 0
+    for key, raw in last["state_dict"].items():
+        if key in average["weights"]:
+            torch.testing.assert_close(final["state_dict"][key], average["weights"][key])
+            differs += int(not torch.equal(raw, final["state_dict"][key]))
+        else:  # frozen, or an integer buffer: the last step's
+            torch.testing.assert_close(final["state_dict"][key], raw, rtol=0, atol=0)
+    assert differs > 0  # the trained tensors: the average lags the last step's weights
+    train(load_recipe(SMOKE, [*small, "train.steps=3"]))  # finished: writes the same average
+    again = torch.load(out / "model.pt", map_location="cpu", weights_only=False)
+    for key, value in final["state_dict"].items():
+        torch.testing.assert_close(again["state_dict"][key], value, rtol=0, atol=0)
