@@ -28,6 +28,20 @@ def smoke_scenes(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return folder
 
 
+def tiny_run(tmp_path: Path, *settings: str) -> list[str]:
+    """Overrides for a run of a few steps on 4 scenes in tmp_path/run, saving every step."""
+    return [
+        f"run.out_dir={tmp_path / 'run'}",
+        "train.checkpoint_every=1",
+        "data.num_scenes=4",
+        "data.pool_scenes=4",
+        f"data.pool_dir={tmp_path / 'pools'}",
+        "train.batch_size=2",
+        "segmentation.batch_size=2",
+        *settings,
+    ]
+
+
 def test_smoke_training_lifts_success(tmp_path: Path, smoke_scenes: Path) -> None:
     recipe = load_recipe(SMOKE, [f"run.out_dir={tmp_path / 'run'}", f"data.pool_dir={tmp_path}"])
     torch.manual_seed(0)
@@ -68,17 +82,7 @@ def test_smoke_training_lifts_success(tmp_path: Path, smoke_scenes: Path) -> Non
 
 def test_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    small = [
-        f"run.out_dir={out}",
-        "segmentation.steps=2",
-        "train.log_every=1",
-        "train.checkpoint_every=1",
-        "data.num_scenes=4",
-        "data.pool_scenes=4",
-        f"data.pool_dir={tmp_path / 'pools'}",
-        "train.batch_size=2",
-        "segmentation.batch_size=2",
-    ]
+    small = tiny_run(tmp_path, "segmentation.steps=2", "train.log_every=1")
     train(load_recipe(SMOKE, [*small, "train.steps=2"]))
     first = torch.load(out / "last.pt", map_location="cpu", weights_only=False)
     assert (first["stage"], first["step"]) == ("grasp", 2)
@@ -124,17 +128,7 @@ def test_a_run_starts_its_grasp_stage_from_another_runs_extractor(tmp_path: Path
 
 def test_the_weight_average_becomes_the_final_weights_and_resumes(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    small = [
-        f"run.out_dir={out}",
-        "segmentation.steps=1",
-        "train.checkpoint_every=1",
-        "train.ema_decay=0.5",
-        "data.num_scenes=4",
-        "data.pool_scenes=4",
-        f"data.pool_dir={tmp_path / 'pools'}",
-        "train.batch_size=2",
-        "segmentation.batch_size=2",
-    ]
+    small = tiny_run(tmp_path, "segmentation.steps=1", "train.ema_decay=0.5")
     train(load_recipe(SMOKE, [*small, "train.steps=2"]))
     train(load_recipe(SMOKE, [*small, "train.steps=3"]))  # resumes with the saved average
     last = torch.load(out / "last.pt", map_location="cpu", weights_only=False)
