@@ -39,8 +39,9 @@ class WeightAverage:
 
     Its decay ramps up as (1 + n) / (10 + n) after n updates until it reaches `decay`, so that
     the starting weights fade out of short runs too; at `decay` it spans roughly the last
-    1 / (1 − decay) steps. torch.optim.swa_utils.AveragedModel does the same 100× slower here
-    (~200 ms an update for this 3M-parameter model on 2 cores, against ~2 ms).
+    1 / (1 − decay) steps. torch.optim.swa_utils.AveragedModel took ~200 ms an update of this
+    3M-parameter model here, more than a fast-path step (why was not traced); this one adds
+    nothing measurable (4,800-step runs: 0.13 s a step with it, 0.15 s without).
     """
 
     def __init__(self, model: nn.Module, decay: float):
