@@ -47,6 +47,27 @@ def code_digest(scoring_source: str = "") -> str:
     return digest.hexdigest()
 
 
+def _digest(inputs: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()
+
+
+def _test_set_digests(test_sets: dict[str, Path]) -> dict[str, str]:
+    # benchmark.json names the generator, seed and scene count of each test set.
+    return {
+        split: sha256_of(folder / "benchmark.json")
+        if (folder / "benchmark.json").is_file()
+        else str(folder.resolve())
+        for split, folder in sorted(test_sets.items())
+    }
+
+
+def scoring_digest(test_sets: dict[str, Path], limit: int | None, scoring_source: str = "") -> str:
+    """What every row's accuracy depends on besides its own weights and calibration: the
+    scoring code, the test sets and the prompt limit (bench/compare_records.py)."""
+    inputs = {"test_sets": _test_set_digests(test_sets), "limit": limit}
+    return _digest({**inputs, "code": code_digest(scoring_source)})
+
+
 class AccuracyCache:
     def __init__(self, folder: Path, scoring_source: str = "") -> None:
         self.folder = folder
@@ -67,19 +88,13 @@ class AccuracyCache:
         inputs = {
             "variant": variant,
             "checkpoint": sha256_of(checkpoint) if checkpoint is not None else None,
-            # benchmark.json names the generator, seed and scene count of each test set.
-            "test_sets": {
-                split: sha256_of(folder / "benchmark.json")
-                if (folder / "benchmark.json").is_file()
-                else str(folder.resolve())
-                for split, folder in sorted(test_sets.items())
-            },
+            "test_sets": _test_set_digests(test_sets),
             "limit": limit,
             "calibration": calibration,
             "antialias": antialias,
             "code": self._code,
         }
-        return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()
+        return _digest(inputs)
 
     def _path(self, name: str) -> Path:
         return self.folder / f"{name}.json"

@@ -27,6 +27,12 @@ in `--cache-dir` (bench/accuracy_cache.py, keyed by the checkpoint's bytes, the 
 limit, the calibration and the scoring code), `--score-only NAME,...` (row names, or `sanity`)
 only scores those rows, e.g. while the next model trains, and the full run reuses every score
 whose inputs are unchanged, so on a quiet machine it mostly times the models.
+
+The comparison takes more CPU than one session and `runs/` does not always outlast a machine:
+every row written is stamped with its date, commit, checkpoint digest and scoring digest, and a
+full run takes a row whose checkpoint is gone from that record, marked † with its date in the
+tables, as long as it was scored with this run's code, test sets and limit
+(bench/compare_records.py). Rows whose checkpoint is here are always measured.
 """
 
 from __future__ import annotations
@@ -37,30 +43,14 @@ import json
 import platform
 import sys
 import time
-import tomllib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from bench import compare_report, results_sections
-from bench.accuracy_cache import AccuracyCache
+from bench import compare_records, compare_report, results_sections
+from bench.accuracy_cache import AccuracyCache, scoring_digest
+from bench.compare_manifest import DEFAULT_MANIFEST, Entry, load_manifest, resolve
 from bench.compare_speed import THREADS, measure_model
-
-DEFAULT_MANIFEST = Path("configs/compare.toml")
-
-
-@dataclass
-class Entry:
-    name: str
-    label: str
-    group: str  # main | ablation | baseline
-    checkpoint: str
-    exported: str = ""
-    paper_row: str = ""
-    shuffle_prompts: bool = False
-    # Why a model has no trained checkpoint (e.g. out of CPU budget): it is then measured for
-    # size and speed with fresh weights and its accuracy cells say this instead of a number.
-    not_trained: str = ""
 
 
 @dataclass
@@ -73,32 +63,6 @@ class Scored:
     calibration: dict[str, float]
     accuracy: dict[str, Any]
     shuffled: dict[str, Any] | None = None
-
-
-def load_manifest(path: Path) -> tuple[dict[str, Any], list[Entry]]:
-    with path.open("rb") as handle:
-        manifest = tomllib.load(handle)
-    root = path.resolve().parent
-    entries = []
-    for row in manifest.get("model", []):
-        entry = Entry(**row)
-        if entry.group not in ("main", "ablation", "baseline"):
-            raise ValueError(f"{entry.name}: group must be main, ablation or baseline")
-        entries.append(entry)
-    data = dict(manifest.get("data", {}))
-    for key in ("seen", "unseen"):
-        if key not in data:
-            raise ValueError(f"{path}: [data] needs `{key}` (a test folder)")
-    data["base"] = str(root)
-    return data, entries
-
-
-def resolve(base: str, value: str) -> Path:
-    """Manifest paths are relative to the working directory, else to the manifest's folder."""
-    path = Path(value)
-    if path.is_absolute() or path.exists():
-        return path
-    return Path(base) / path
 
 
 # ------------------------------------------------------------------ accuracy
@@ -199,6 +163,7 @@ def run(
     folders = {split: resolve(data["base"], data[split]) for split in ("seen", "unseen")}
     scoring = "".join(inspect.getsource(code) for code in (test_sets, score, calibration_of))
     cache = AccuracyCache(cache_dir, scoring) if cache_dir is not None else None
+    scored_with = scoring_digest(folders, limit, scoring)
     started = time.time()
 
     def accuracy(
@@ -255,11 +220,17 @@ def run(
         raise ValueError(f"--score-only: no rows named {sorted(unknown)} in {manifest}")
     # Before any scoring: a full run takes minutes a row, and one missing file would end it.
     wanted = [e for e in entries if score_only is None or e.name in score_only]
-    missing = [
-        f"{e.name} ({e.checkpoint})"
-        for e in wanted
-        if not e.not_trained and not resolve(data["base"], e.checkpoint).is_file()
+    absent = [
+        e for e in wanted if not e.not_trained and not resolve(data["base"], e.checkpoint).is_file()
     ]
+    # A full run takes such a row from its record in results_dir (bench/compare_records.py).
+    carried: dict[str, list[dict[str, Any]]] = {}
+    for entry in absent if score_only is None else []:
+        names = [entry.name] + ([f"{entry.name}_shuffled_prompts"] if entry.shuffle_prompts else [])
+        records = [compare_records.carried(results_dir, name, scored_with) for name in names]
+        if all(record is not None for record in records):
+            carried[entry.name] = [record for record in records if record is not None]
+    missing = [f"{e.name} ({e.checkpoint})" for e in absent if e.name not in carried]
     if missing:
         raise FileNotFoundError(
             f"no checkpoint for {', '.join(missing)}: train it (scripts/comparison.sh) or mark "
@@ -270,6 +241,10 @@ def run(
         if score_only is not None:
             if entry.name in score_only and not entry.not_trained:
                 score_entry(entry)
+            continue
+        if entry.name in carried:
+            print(f"[compare] {entry.name}: carried from {results_dir}", file=sys.stderr)
+            rows += carried[entry.name]
             continue
         if entry.not_trained:
             from maskgrasp.model.registry import build_model
@@ -288,24 +263,26 @@ def run(
             continue
         scored = score_entry(entry)
         checkpoint = torch.load(scored.checkpoint, map_location="cpu", weights_only=False)
+        measured = {
+            **asdict(entry),
+            "model_name": checkpoint["model_name"],
+            "training": training_budget(checkpoint),
+            "calibration": scored.calibration,
+            **measure_model(scored.predictor.model, scored.exported, runs, warmup),
+            "accuracy": scored.accuracy,
+        }
         rows.append(
-            {
-                **asdict(entry),
-                "model_name": checkpoint["model_name"],
-                "training": training_budget(checkpoint),
-                "calibration": scored.calibration,
-                **measure_model(scored.predictor.model, scored.exported, runs, warmup),
-                "accuracy": scored.accuracy,
-            }
+            compare_records.stamp(measured, scoring=scored_with, checkpoint=scored.checkpoint)
         )
         if scored.shuffled is not None:
+            shuffled = {
+                "name": f"{entry.name}_shuffled_prompts",
+                "label": f"{entry.label}, shuffled prompts",
+                "group": "sanity",
+                "accuracy": scored.shuffled,
+            }
             rows.append(
-                {
-                    "name": f"{entry.name}_shuffled_prompts",
-                    "label": f"{entry.label}, shuffled prompts",
-                    "group": "sanity",
-                    "accuracy": scored.shuffled,
-                }
+                compare_records.stamp(shuffled, scoring=scored_with, checkpoint=scored.checkpoint)
             )
     for name, label, sanity_predictor in (
         ("random_anywhere", "Random grasp anywhere", RandomGraspAnywhere(seed=0)),
@@ -346,7 +323,9 @@ def run(
     results_dir.mkdir(parents=True, exist_ok=True)
     (results_dir / "compare.json").write_text(json.dumps(results, indent=2) + "\n")
     for row in rows:
-        (results_dir / f"{row['name']}.json").write_text(json.dumps(row, indent=2) + "\n")
+        # A carried row's record stays the measurement it was (compare.json says it was carried).
+        record = {key: value for key, value in row.items() if key != "carried"}
+        (results_dir / f"{row['name']}.json").write_text(json.dumps(record, indent=2) + "\n")
     markdown.parent.mkdir(parents=True, exist_ok=True)
     # Sections other benches wrote (bench.sampling, bench.realframes) survive the rewrite.
     kept = results_sections.kept_sections(markdown)

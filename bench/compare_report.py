@@ -11,6 +11,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from bench.compare_records import carried_note
+
 # (row, Seen, Unseen, H as printed, parameters, inference time as printed)
 PAPER_TABLE_1 = [
     ("GR-ConvNet + CLIP", 0.37, 0.18, 0.24, "2.07M", "0.022 s"),
@@ -49,6 +51,12 @@ def _recomputed_h(seen: float, unseen: float) -> float:
 def _flagged_h(seen: float, unseen: float, printed: float) -> str:
     recomputed = _recomputed_h(seen, unseen)
     return f"{recomputed:.3f}" + (" ⚠" if abs(recomputed - printed) > H_MISMATCH else "")
+
+
+def _label(row: dict[str, Any]) -> str:
+    """The row's label, † when it was carried from an earlier run (bench/compare_records.py)."""
+    label = row["label"] if row["group"] != "sanity" else f"*sanity:* {row['label']}"
+    return label + (" †" if row.get("carried") else "")
 
 
 def _accuracy_cells(row: dict[str, Any]) -> list[str]:
@@ -127,19 +135,10 @@ def table_1(models: list[dict[str, Any]]) -> list[str]:
     main_rows = [row for row in models if row["group"] in ("baseline", "main")]
     sanity = [row for row in models if row["group"] == "sanity"]
     lines = [
-        [row["label"], *_accuracy_cells(row), *_recall_pair_cells(row), *_size_cells(row)]
-        for row in main_rows
+        [_label(row), *_accuracy_cells(row), *_recall_pair_cells(row), *_size_cells(row)]
+        for row in main_rows + sanity
     ]
-    lines += [
-        [
-            f"*sanity:* {row['label']}",
-            *_accuracy_cells(row),
-            *_recall_pair_cells(row),
-            *_size_cells(row),
-        ]
-        for row in sanity
-    ]
-    return table(header, lines)
+    return table(header, lines) + carried_note(models)
 
 
 def recall_cells(figures: dict[str, Any] | None) -> list[str]:
@@ -165,9 +164,8 @@ def recall_tables(models: list[dict[str, Any]]) -> list[str]:
     for row in models:
         if row.get("accuracy") is None:
             continue
-        label = row["label"] if row["group"] != "sanity" else f"*sanity:* {row['label']}"
         for split in ("seen", "unseen"):
-            lines.append([label, split, *recall_cells(row["accuracy"].get(split))])
+            lines.append([_label(row), split, *recall_cells(row["accuracy"].get(split))])
     out = table(["Model", "Split", *RECALL_HEADER], lines)
     kind_lines = []
     for row in models:
@@ -177,7 +175,7 @@ def recall_tables(models: list[dict[str, Any]]) -> list[str]:
             kinds = (row["accuracy"].get(split) or {}).get("by_kind") or {}
             for kind, figures in kinds.items():
                 kind_lines.append(
-                    [row["label"], split, kind, str(figures["n"]), *recall_cells(figures)]
+                    [_label(row), split, kind, str(figures["n"]), *recall_cells(figures)]
                 )
     if kind_lines:
         out += ["### By prompt kind (main rows)", ""]
@@ -268,7 +266,7 @@ def render(results: dict[str, Any]) -> str:
     out += table(
         ["Model", "Seen", "Unseen", "H", "Stands for (paper)"],
         [
-            [row["label"], *_accuracy_cells(row), row.get("paper_row") or "–"]
+            [_label(row), *_accuracy_cells(row), row.get("paper_row") or "–"]
             for row in ablation_rows
         ],
     )
@@ -307,7 +305,7 @@ def render(results: dict[str, Any]) -> str:
         absent = row["accuracy"]["absent"]
         absent_lines.append(
             [
-                row["label"] if row["group"] != "sanity" else f"*sanity:* {row['label']}",
+                _label(row),
                 f"{absent['presence_threshold']:.2f}",
                 f"{absent['n_absent']}",
                 _rate(absent["false_grasp_rate"], absent["false_grasp_rate_ci95"]),

@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from bench.compare import DEFAULT_MANIFEST, load_manifest, resolve, test_sets
+from bench.compare import test_sets
+from bench.compare_manifest import DEFAULT_MANIFEST, load_manifest, resolve
 from maskgrasp.geometry import corners, to_grasp_anything
 from maskgrasp.metrics import grasp_success
 

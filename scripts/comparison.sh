@@ -6,7 +6,11 @@
 # A finished recipe (runs/<name>/model.pt) is skipped; a stopped one resumes from its last.pt,
 # so the same command spreads the ~4 hours over sessions. Training runs at the lowest CPU
 # priority; bench.compare times models, so it runs only when every recipe is done and should
-# find the machine otherwise quiet.
+# find the machine otherwise quiet. A row whose runs/ did not outlast its machine need not be
+# retrained for the table: bench.compare carries it from its record in results/ while that was
+# scored with the current code and test sets (bench/compare_records.py), so on a fresh machine
+# `scripts/comparison.sh RECIPE` for the rows to redo, then `python -m bench.compare --readme
+# README.md`, is enough.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # The project environment (scripts/setup_dev.sh), also when started detached (setsid nohup).

@@ -17,6 +17,7 @@ import pytest
 import torch
 
 from bench.compare_report import PAPER_TABLE_1
+from maskgrasp.card import sha256_of
 from maskgrasp.model.registry import build_model, config_dict
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -262,3 +263,45 @@ def test_a_missing_checkpoint_stops_the_run_before_any_scoring(workspace: Path) 
     assert "no checkpoint for ggcnn_text (not_here.pt)" in completed.stderr
     assert "[compare] maskgrasp" not in completed.stderr  # nothing was scored first
     assert not (workspace / "missing_results").exists()
+
+
+def test_a_row_whose_checkpoint_is_gone_is_carried_from_its_record(workspace: Path) -> None:
+    """A full run takes a row with no checkpoint on disk from the record an earlier run wrote
+    (results/<name>.json), marked with when it was measured; a record scored with other test
+    sets, code or limit is refused, and so is a row without any record."""
+    from bench import compare
+    from bench.compare_records import StaleRecord
+
+    results_dir, markdown = workspace / "recorded_results", workspace / "recorded.md"
+    cache = workspace / "recorded_cache"
+    first = compare.run(workspace / "compare.toml", True, results_dir, markdown, None, cache)
+    recorded = {row["name"]: row for row in first["models"]}
+    assert recorded["maskgrasp"]["measured"]["checkpoint_sha256"] == sha256_of(
+        workspace / "maskgrasp.pt"
+    )
+
+    gone = workspace / "gone.toml"
+    gone.write_text((workspace / "compare.toml").read_text().replace('"maskgrasp.pt"', '"gone.pt"'))
+    second = compare.run(gone, True, results_dir, markdown, None, cache)
+    rows = {row["name"]: row for row in second["models"]}
+    for name in ("maskgrasp", "maskgrasp_shuffled_prompts"):
+        assert rows[name]["carried"] is True
+        assert rows[name]["accuracy"] == recorded[name]["accuracy"]
+        assert rows[name]["measured"] == recorded[name]["measured"]
+    # The record stays the measurement it was; compare.json says the row was carried.
+    assert "carried" not in json.loads((results_dir / "maskgrasp.json").read_text())
+    assert "carried" not in rows["ggcnn_text"]  # its checkpoint is here: measured again
+    assert rows["ggcnn_text"]["measured"]["date"] >= recorded["ggcnn_text"]["measured"]["date"]
+    text = markdown.read_text()
+    assert "MaskGrasp (ours) †" in text and "GG-CNN + text †" not in text
+    assert f"measured MaskGrasp (ours): {recorded['maskgrasp']['measured']['date']}" in text
+
+    record = results_dir / "maskgrasp.json"
+    stale = json.loads(record.read_text())
+    stale["measured"]["scoring"] = "another test set"
+    record.write_text(json.dumps(stale))
+    with pytest.raises(StaleRecord, match="retrain it"):
+        compare.run(gone, True, results_dir, markdown, None, cache)
+    record.unlink()
+    with pytest.raises(FileNotFoundError, match="no checkpoint for maskgrasp"):
+        compare.run(gone, True, results_dir, markdown, None, cache)

@@ -1,0 +1,100 @@
+"""bench.compare's rows as records that outlast the machine: a row measured in an earlier run is
+carried into a table whose machine no longer has that row's checkpoint.
+
+The comparison takes more CPU than one session here, and a session does not always find the
+previous one's `runs/`. So every row bench.compare writes (`results/<name>.json`) is stamped
+with when and at which commit it was measured, its checkpoint's sha256, and the digest of what
+its accuracy depends on besides its own weights (the scoring code, the test sets, the prompt
+limit: `bench.accuracy_cache.scoring_digest`). A later full run takes a manifest row whose checkpoint
+is missing from that record, if the record's digest is the current one, and the tables mark
+the row with the date it was measured; a record scored another way is an error that says to
+retrain the row (scripts/comparison.sh). Rows whose checkpoint is on disk are always measured.
+
+    row = stamp(row, scoring=digest, checkpoint=path)       # before writing results/<name>.json
+    row = carried(Path("results"), "ggcnn_text", digest)    # None: no record; raises if stale
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+from maskgrasp.card import sha256_of
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+class StaleRecord(ValueError):
+    """A row's record was scored with other code, test sets or prompt limit than this run's."""
+
+
+def _commit() -> str:
+    """The commit the measurement ran at, `+dirty` when the tree had uncommitted changes."""
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short=12", "HEAD"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        changed = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+dirty" if changed else "")
+
+
+def stamp(row: dict[str, Any], *, scoring: str, checkpoint: Path | None) -> dict[str, Any]:
+    """The row with its `measured` stamp (a carried row keeps the one it was measured with)."""
+    if row.get("carried"):
+        return row
+    measured = {
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "commit": _commit(),
+        "checkpoint_sha256": sha256_of(checkpoint) if checkpoint is not None else None,
+        "scoring": scoring,
+    }
+    return {**row, "measured": measured}
+
+
+def carried(results_dir: Path, name: str, scoring: str) -> dict[str, Any] | None:
+    """Row `name` as an earlier run recorded it in `results_dir`, marked carried; None if there
+    is no record of it; StaleRecord if it was scored another way."""
+    path = results_dir / f"{name}.json"
+    if not path.is_file():
+        return None
+    row: dict[str, Any] = json.loads(path.read_text())
+    measured = row.get("measured") or {}
+    if row.get("accuracy") is None or measured.get("scoring") != scoring:
+        when = measured.get("date", "at an unknown date")
+        raise StaleRecord(
+            f"{path} (measured {when}) was not scored with this run's scoring code, test sets "
+            f"and prompt limit, and {name}'s checkpoint is not here: retrain it "
+            "(scripts/comparison.sh)"
+        )
+    return {**row, "carried": True}
+
+
+def carried_note(models: list[dict[str, Any]]) -> list[str]:
+    """The tables' footnote naming each carried row's measurement (markdown lines)."""
+    rows = [row for row in models if row.get("carried")]
+    if not rows:
+        return []
+    where = "; ".join(
+        f"{row['label']}: {row['measured']['date']} at {row['measured']['commit']}" for row in rows
+    )
+    return [
+        f"† carried from the row's record in results/ (bench/compare_records.py), measured {where}:"
+        " its checkpoint was not on the machine of this run, so its accuracy and latency are"
+        " that run's.",
+        "",
+    ]
