@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import os
 import time
+import warnings
 from collections.abc import Iterator
 from typing import Any
 
@@ -112,9 +113,9 @@ def prepare_pool(
         core.eval()
         built = pool.build(core, int(data["pool_workers"]), dtype, precision=precision)
         core.train(was_training)
-    text_precision = str(data["text_precision"])
-    if text_precision not in ("fp32", "bf16"):
-        raise ValueError(f"data.text_precision must be fp32 or bf16, got {text_precision!r}")
+    text_precision = resolve_precision(
+        str(data["text_precision"]), text.device, "data.text_precision"
+    )
     cache = pool.dir / f"text_{text.name}_{text.max_tokens}_{text_precision}.pt"
     missing: list[str] = []
     if rank == 0:
@@ -182,10 +183,39 @@ def coverage(pool: ViewSource, seed: int, samples: int) -> dict[str, int]:
     return {"views_seen": int(samples), "scenes_seen": int(scenes.numel())}
 
 
+def native_bf16(device: torch.device) -> bool:
+    """Whether `device` computes bf16 in hardware (AMX or AVX512-BF16 on CPU, a bf16-capable
+    GPU). Elsewhere oneDNN emulates it: a GR-ConvNet + text step (16 x 224², forward and
+    backward) took 124 s in bf16 against 13 s in fp32 on an AVX2-only EPYC of this project."""
+    if device.type == "cuda":
+        return bool(torch.cuda.is_bf16_supported())
+    if device.type != "cpu":
+        return False
+    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    return any(bool(getattr(torch.cpu, probe, lambda: False)()) for probe in probes)
+
+
+def resolve_precision(setting: str, device: torch.device, key: str) -> str:
+    """A recipe's precision setting (`key`, for the error) -> "fp32" or "bf16": "auto" is bf16
+    where the device computes it natively, else fp32; "bf16" is kept even where it is emulated
+    (a warning says so), for the numerics tests."""
+    if setting not in ("fp32", "bf16", "auto"):
+        raise ValueError(f"{key} must be fp32, bf16 or auto, got {setting!r}")
+    if setting == "auto":
+        return "bf16" if native_bf16(device) else "fp32"
+    if setting == "bf16" and not native_bf16(device):
+        warnings.warn(
+            f'{key} = "bf16" on a {device.type} without native bf16: emulated, several times '
+            'slower than fp32 ("auto" picks fp32 here)',
+            stacklevel=2,
+        )
+    return setting
+
+
 def trunk_dtype(precision: str) -> torch.dtype | None:
-    """train.precision -> the proposal trunk's autocast dtype (None = fp32 throughout)."""
+    """A resolved train.precision -> the proposal trunk's autocast dtype (None = fp32)."""
     if precision not in ("fp32", "bf16"):
-        raise ValueError(f"train.precision must be fp32 or bf16, got {precision!r}")
+        raise ValueError(f"train.precision must resolve to fp32 or bf16, got {precision!r}")
     return torch.bfloat16 if precision == "bf16" else None
 
 
@@ -193,7 +223,7 @@ def trunk_dtype(precision: str) -> torch.dtype | None:
 def numerics(core: Any, precision: str, device: torch.device) -> Iterator[None]:
     """The grasp stage's training numerics.
 
-    bf16 runs only the convolutional trunk under autocast (oneDNN uses AMX here;
+    bf16 runs only the convolutional trunk under autocast (oneDNN uses AMX where present;
     ProposalHead.trunk_dtype, and DenseMapModel.trunk_dtype for the baselines): for MaskGrasp
     with the whole forward in bf16, 200-step runs ended 7-10% above fp32's loss, the dense
     predictions, rectangles and scores needing more than bf16's 8 bits. On CPU the plain

@@ -45,8 +45,9 @@ DEFAULT_RECIPE: dict[str, Any] = {
         # What the frozen backbone and segmentation head compute in while the cache fills.
         "feature_precision": "fp32",
         # What the text encoder computes the pool's prompt embeddings in (once per pool). bf16
-        # (AMX) is ~3x faster here and within 0.02 of fp32 (cosine >= 0.9999), closer than the
-        # service's int8 text encoder (0.05, 0.9995: models/default/card.json).
+        # (AMX) is ~3x faster and within 0.02 of fp32 (cosine >= 0.9999), closer than the
+        # service's int8 text encoder (0.05, 0.9995: models/default/card.json). "auto" = bf16
+        # where the device computes it natively, else fp32 (maskgrasp.fastpath.resolve_precision).
         "text_precision": "fp32",
         "camera": True,
         # Gaussian prefilter before the letterbox warp, sigma = this / scale source pixels
@@ -89,8 +90,10 @@ DEFAULT_RECIPE: dict[str, Any] = {
         # stage: the ablations and same-budget comparisons share one extractor this way, even
         # when their grasp-stage parts differ. The rest starts from this recipe's initialisation.
         "extractor_from": "",
-        # bf16 = the proposal head's convolutional trunk under autocast (AMX on this CPU; the
-        # rest and the losses stay fp32: maskgrasp.fastpath.numerics); memory format.
+        # bf16 = the proposal head's convolutional trunk under autocast (the rest and the losses
+        # stay fp32: maskgrasp.fastpath.numerics); "auto" = bf16 where the device computes it
+        # natively (AMX, AVX512-BF16, CUDA), else fp32: emulated bf16 is slower than fp32 there.
+        # Then the memory format.
         "precision": "fp32",
         "channels_last": False,
         # BatchNorm keeps its statistics (eval mode) while the rest trains: read-back weights

@@ -45,6 +45,7 @@ from maskgrasp.fastpath import (
     numerics,
     prepare_pool,
     rendered_views,
+    resolve_precision,
     uses_fast_path,
 )
 from maskgrasp.losses import maskgrasp_losses, segmentation_loss
@@ -179,7 +180,11 @@ def run_stage(
             world,
         )
     )
-    precision = str(train["precision"]) if stage == "grasp" else "fp32"
+    precision = (
+        resolve_precision(str(train["precision"]), device, "train.precision")
+        if stage == "grasp"
+        else "fp32"
+    )
     stride = int(getattr(core.config, "feature_stride", 4))
     size_reference = float(getattr(core.config, "size_reference", 16.0))
     log_path = out_dir / "metrics.jsonl"
@@ -338,6 +343,14 @@ def train(recipe: dict[str, Any]) -> Path:
         unwrap(model).eval()
         extra = {
             "timings": timings,
+            # What "auto" chose on this machine (maskgrasp.fastpath.resolve_precision).
+            "numerics": {
+                key: resolve_precision(str(recipe[section][name]), device, key)
+                for key, section, name in (
+                    ("train.precision", "train", "precision"),
+                    ("data.text_precision", "data", "text_precision"),
+                )
+            },
             # This run's recipe pretrains segmentation (a resumed grasp stage included).
             "segmentation_steps": int(recipe["segmentation"]["steps"]) if pretrain else 0,
             "world_size": world,

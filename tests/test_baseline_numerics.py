@@ -3,8 +3,9 @@
 - the trunk's convolutions run in bf16 while the map heads and the presence head stay fp32,
   and with `trunk_dtype` None (inference, export) the forward is plain fp32, bit for bit;
 - the trainer sets it from the recipe (maskgrasp.fastpath.numerics) and clears it afterwards;
-- GR-ConvNet + text's recipe as it ships (bf16 trunk, channels-last) ends a short run on the
-  comparison's generator no worse than fp32 (within 5% of its loss).
+- GR-ConvNet + text's recipe as it ships (channels-last, a bf16 trunk where the CPU has native
+  bf16) ends a short run on the comparison's generator in bf16 no worse than in fp32 (within 5%
+  of its loss).
 
     python -m pytest -q tests/test_baseline_numerics.py      (~2 minutes on 2 cores)
 """
@@ -92,7 +93,7 @@ def test_grconvnets_bf16_recipe_ends_a_short_run_no_worse_than_fp32(tmp_path: Pa
         assert losses[-1] < 0.8 * losses[0], losses  # both learn
         return float(np.mean(losses[-3:]))  # the last 60 steps
 
-    shipped = load_recipe(GRCONVNET)["train"]["precision"]
-    assert shipped == "bf16"
+    # As it ships: bf16 where the CPU computes it natively (maskgrasp.fastpath.resolve_precision).
+    assert load_recipe(GRCONVNET)["train"]["precision"] == "auto"
     fp32, bf16 = final_loss("fp32"), final_loss("bf16")
     assert bf16 <= 1.05 * fp32, (fp32, bf16)

@@ -4,8 +4,9 @@
   gradients as running the whole model on the view's image (relative difference <= 1e-4);
 - the pool is keyed by what invalidates it and resumes a half-built build chunk by chunk;
 - a run on the fast path resumes mid-stage without repeating a step, and logs its coverage;
-- a bf16 trunk (train.precision = "bf16", the shipped recipe's) ends a 200-step run within 2%
-  of fp32's loss.
+- "auto" precision (the shipped recipes') is bf16 only where the CPU computes bf16 natively, and
+  the checkpoint records what it chose; a bf16 trunk ends a 200-step run within 2% of fp32's
+  loss.
 
     python -m pytest -q tests/test_fastpath.py
 """
@@ -26,7 +27,7 @@ from maskgrasp.data.pool import ViewPool, feature_key
 from maskgrasp.data.pool_batches import PoolDataset, collate_pool, ids_to_masks, split_frozen
 from maskgrasp.data.scene import GENERATOR_V1
 from maskgrasp.data.views import ViewRecipe, render_views
-from maskgrasp.fastpath import CachedForward
+from maskgrasp.fastpath import CachedForward, native_bf16, resolve_precision
 from maskgrasp.losses import maskgrasp_losses
 from maskgrasp.model.registry import build_model
 from maskgrasp.text import TextEncoder
@@ -214,6 +215,29 @@ def test_a_bf16_trunk_ends_a_short_run_at_most_two_percent_above_fp32(tmp_path: 
 
     fp32, bf16 = final_loss("fp32"), final_loss("bf16")
     assert bf16 <= 1.02 * fp32, (fp32, bf16)
+
+
+def test_auto_precision_is_bf16_only_where_the_device_computes_it_natively(
+    tmp_path: Path,
+) -> None:
+    cpu = torch.device("cpu")
+    chosen = "bf16" if native_bf16(cpu) else "fp32"
+    assert resolve_precision("auto", cpu, "train.precision") == chosen
+    assert resolve_precision("fp32", cpu, "train.precision") == "fp32"
+    with pytest.raises(ValueError, match="train.precision must be fp32, bf16 or auto"):
+        resolve_precision("fp16", cpu, "train.precision")
+    if chosen == "fp32":  # an explicit bf16 is kept, with a warning that it is emulated here
+        with pytest.warns(UserWarning, match="without native bf16"):
+            assert resolve_precision("bf16", cpu, "train.precision") == "bf16"
+
+    settings = ['train.precision="auto"', 'data.text_precision="auto"', "train.steps=2"]
+    checkpoint = torch.load(train(_fast_recipe(tmp_path, *settings)), weights_only=False)
+    assert checkpoint["recipe"]["train"]["precision"] == "auto"  # the recipe as written
+    assert checkpoint["numerics"] == {"train.precision": chosen, "data.text_precision": chosen}
+    # The pool's prompt embeddings are cached under the precision they were computed in.
+    assert [path.name.rsplit("_", 1)[1] for path in tmp_path.glob("pools/*/text_*.pt")] == [
+        f"{chosen}.pt"
+    ]
 
 
 def test_a_fast_path_run_trains_with_the_name_contrast_term(tmp_path: Path) -> None:
