@@ -309,7 +309,7 @@ def run(
         "seconds": time.time() - started,
         "machine": {
             "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
+            "processor": compare_records.machine(),
             "torch": torch.__version__,
             "onnxruntime": ort.__version__,
             "threads": THREADS,

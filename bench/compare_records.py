@@ -3,7 +3,7 @@ carried into a table whose machine no longer has that row's checkpoint.
 
 The comparison takes more CPU than one session here, and a session does not always find the
 previous one's `runs/`. So every row bench.compare writes (`results/<name>.json`) is stamped
-with when and at which commit it was measured, its checkpoint's sha256, and the digest of what
+with when, at which commit and on which CPU it was measured, its checkpoint's sha256, and the digest of what
 its accuracy depends on besides its own weights (the scoring code, the test sets, the prompt
 limit: `bench.accuracy_cache.scoring_digest`). A later full run takes a manifest row whose checkpoint
 is missing from that record, if the record's digest is the current one, and the tables mark
@@ -17,10 +17,13 @@ retrain the row (scripts/comparison.sh). Rows whose checkpoint is on disk are al
 from __future__ import annotations
 
 import json
+import platform
 import subprocess
 import time
 from pathlib import Path
 from typing import Any
+
+import torch
 
 from maskgrasp.card import sha256_of
 
@@ -53,6 +56,21 @@ def _commit() -> str:
     return head + ("+dirty" if changed else "")
 
 
+def machine() -> str:
+    """The CPU a measurement ran on, e.g. "AMD EPYC (AVX2)": latencies depend on it, and bf16
+    speed on whether it has AMX (torch's capability names AVX512 / AVX2)."""
+    model = platform.processor() or platform.machine()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        for line in cpuinfo.read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    capability = torch.backends.cpu.get_cpu_capability()
+    amx = " with AMX" if getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)() else ""
+    return f"{model} ({capability}{amx})"
+
+
 def stamp(row: dict[str, Any], *, scoring: str, checkpoint: Path | None) -> dict[str, Any]:
     """The row with its `measured` stamp (a carried row keeps the one it was measured with)."""
     if row.get("carried"):
@@ -60,6 +78,7 @@ def stamp(row: dict[str, Any], *, scoring: str, checkpoint: Path | None) -> dict
     measured = {
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         "commit": _commit(),
+        "machine": machine(),
         "checkpoint_sha256": sha256_of(checkpoint) if checkpoint is not None else None,
         "scoring": scoring,
     }
@@ -90,11 +109,13 @@ def carried_note(models: list[dict[str, Any]]) -> list[str]:
     if not rows:
         return []
     where = "; ".join(
-        f"{row['label']}: {row['measured']['date']} at {row['measured']['commit']}" for row in rows
+        f"{row['label']}: {row['measured']['date']} at {row['measured']['commit']} on "
+        f"{row['measured'].get('machine', 'an unrecorded machine')}"
+        for row in rows
     )
     return [
         f"† carried from the row's record in results/ (bench/compare_records.py), measured {where}:"
-        " its checkpoint was not on the machine of this run, so its accuracy and latency are"
-        " that run's.",
+        " its checkpoint was not on the machine of this run, so its accuracy and latencies are"
+        " that run's, on that machine.",
         "",
     ]

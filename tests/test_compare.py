@@ -269,7 +269,7 @@ def test_a_row_whose_checkpoint_is_gone_is_carried_from_its_record(workspace: Pa
     """A full run takes a row with no checkpoint on disk from the record an earlier run wrote
     (results/<name>.json), marked with when it was measured; a record scored with other test
     sets, code or limit is refused, and so is a row without any record."""
-    from bench import compare
+    from bench import compare, compare_records
     from bench.compare_records import StaleRecord
 
     results_dir, markdown = workspace / "recorded_results", workspace / "recorded.md"
@@ -294,7 +294,9 @@ def test_a_row_whose_checkpoint_is_gone_is_carried_from_its_record(workspace: Pa
     assert rows["ggcnn_text"]["measured"]["date"] >= recorded["ggcnn_text"]["measured"]["date"]
     text = markdown.read_text()
     assert "MaskGrasp (ours) †" in text and "GG-CNN + text †" not in text
-    assert f"measured MaskGrasp (ours): {recorded['maskgrasp']['measured']['date']}" in text
+    measured = recorded["maskgrasp"]["measured"]
+    assert f"measured MaskGrasp (ours): {measured['date']} at {measured['commit']} on " in text
+    assert measured["machine"] == compare_records.machine() and "(" in measured["machine"]
 
     record = results_dir / "maskgrasp.json"
     stale = json.loads(record.read_text())
