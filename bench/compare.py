@@ -30,9 +30,11 @@ whose inputs are unchanged, so on a quiet machine it mostly times the models.
 
 The comparison takes more CPU than one session and `runs/` does not always outlast a machine:
 every row written is stamped with its date, commit, checkpoint digest and scoring digest, and a
-full run takes a row whose checkpoint is gone from that record, marked † with its date in the
-tables, as long as it was scored with this run's code, test sets and limit
-(bench/compare_records.py). Rows whose checkpoint is here are always measured.
+full run takes the accuracy of a row whose checkpoint is gone from that record, marked † with
+its date in the tables, as long as it was scored with this run's code, test sets and limit
+(bench/compare_records.py), and times the row's architecture here with fresh weights (as it does
+a not_trained row: its recipe's model, the configs/ recipe whose run.out_dir holds the
+checkpoint). Rows whose checkpoint is here are always measured.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ from typing import Any
 
 from bench import compare_records, compare_report, results_sections
 from bench.accuracy_cache import AccuracyCache, scoring_digest
-from bench.compare_manifest import DEFAULT_MANIFEST, Entry, load_manifest, resolve
+from bench.compare_manifest import DEFAULT_MANIFEST, Entry, load_manifest, recipe_model, resolve
 from bench.compare_speed import THREADS, measure_model
 
 
@@ -63,6 +65,15 @@ class Scored:
     calibration: dict[str, float]
     accuracy: dict[str, Any]
     shuffled: dict[str, Any] | None = None
+
+
+def timed_fresh(entry: Entry, runs: int, warmup: int) -> dict[str, Any]:
+    """Size, FLOPs and latency of the row's architecture (its recipe's model) with fresh
+    weights: a row whose trained weights are not here is still timed on this machine."""
+    from maskgrasp.model.registry import build_model
+
+    name, config = recipe_model(entry.checkpoint) or (entry.name, {})
+    return measure_model(build_model(name, config).eval(), None, runs, warmup)
 
 
 # ------------------------------------------------------------------ accuracy
@@ -244,19 +255,22 @@ def run(
             continue
         if entry.name in carried:
             print(f"[compare] {entry.name}: carried from {results_dir}", file=sys.stderr)
-            rows += carried[entry.name]
+            row, *shuffled_row = carried[entry.name]
+            # Latency is this machine's: the architecture timed with fresh weights, where the
+            # recipe still builds the one recorded (same parameter counts).
+            timing = timed_fresh(entry, runs, warmup)
+            if timing["params"] == row.get("params"):
+                row = {**row, **timing, "timed_here": True}
+            rows += [row, *shuffled_row]
             continue
         if entry.not_trained:
-            from maskgrasp.model.registry import build_model
-
             print(f"[compare] {entry.name}: not trained ({entry.not_trained})", file=sys.stderr)
-            fresh = build_model(entry.name, {}).eval()
             rows.append(
                 {
                     **asdict(entry),
                     "model_name": entry.name,
                     "training": {"steps": 0, "batch_size": 0},
-                    **measure_model(fresh, None, runs, warmup),
+                    **timed_fresh(entry, runs, warmup),
                     "accuracy": None,
                 }
             )
@@ -324,8 +338,8 @@ def run(
     (results_dir / "compare.json").write_text(json.dumps(results, indent=2) + "\n")
     for row in rows:
         # A carried row's record stays the measurement it was (compare.json says it was carried).
-        record = {key: value for key, value in row.items() if key != "carried"}
-        (results_dir / f"{row['name']}.json").write_text(json.dumps(record, indent=2) + "\n")
+        if not row.get("carried"):
+            (results_dir / f"{row['name']}.json").write_text(json.dumps(row, indent=2) + "\n")
     markdown.parent.mkdir(parents=True, exist_ok=True)
     # Sections other benches wrote (bench.sampling, bench.realframes) survive the rewrite.
     kept = results_sections.kept_sections(markdown)

@@ -2,6 +2,7 @@
 
 data, entries = load_manifest(Path("configs/compare.toml"))
 checkpoint = resolve(data["base"], entries[0].checkpoint)
+name, config = recipe_model(entries[0].checkpoint) or (entries[0].name, {})
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 DEFAULT_MANIFEST = Path("configs/compare.toml")
+RECIPES = Path(__file__).resolve().parents[1] / "configs"
 
 
 @dataclass
@@ -52,3 +54,19 @@ def resolve(base: str, value: str) -> Path:
     if path.is_absolute() or path.exists():
         return path
     return Path(base) / path
+
+
+def recipe_model(checkpoint: str, recipes: Path | None = None) -> tuple[str, dict[str, Any]] | None:
+    """The model (registry name, config) of the recipe in `recipes` whose run.out_dir holds
+    `checkpoint`, the architecture a row without its trained weights is timed as; None when
+    no recipe writes there."""
+    from maskgrasp.recipe import load_recipe
+
+    folder = Path(checkpoint).parent
+    for path in sorted((recipes or RECIPES).glob("*.toml")):
+        with path.open("rb") as handle:
+            out_dir = tomllib.load(handle).get("run", {}).get("out_dir")
+        if out_dir is not None and Path(out_dir) == folder:
+            model = load_recipe(path)["model"]
+            return str(model["name"]), dict(model.get("config", {}))
+    return None

@@ -108,14 +108,27 @@ def carried_note(models: list[dict[str, Any]]) -> list[str]:
     rows = [row for row in models if row.get("carried")]
     if not rows:
         return []
-    where = "; ".join(
-        f"{row['label']}: {row['measured']['date']} at {row['measured']['commit']} on "
-        f"{row['measured'].get('machine', 'an unrecorded machine')}"
-        for row in rows
+    by_run: dict[str, list[str]] = {}
+    for row in rows:
+        measured = row["measured"]
+        run = (
+            f"{measured['date']} at {measured['commit']} on "
+            f"{measured.get('machine', 'an unrecorded machine')}"
+        )
+        by_run.setdefault(run, []).append(row["label"])
+    where = "; ".join(f"{run}: {', '.join(labels)}" for run, labels in by_run.items())
+    timed_there = [
+        row["label"] for row in rows if "latency_ms" in row and not row.get("timed_here")
+    ]
+    timing = (
+        "sizes and latencies are this run's, each architecture timed with fresh weights"
+        if not timed_there
+        else "sizes and latencies are this run's (fresh weights), except for "
+        f"{', '.join(timed_there)}, whose recipe no longer builds the recorded architecture: "
+        "that run's, on that machine"
     )
     return [
-        f"† carried from the row's record in results/ (bench/compare_records.py), measured {where}:"
-        " its checkpoint was not on the machine of this run, so its accuracy and latencies are"
-        " that run's, on that machine.",
+        "† accuracy carried from the row's record in results/ (bench/compare_records.py): its"
+        f" checkpoint was not on the machine of this run. Measured {where}; {timing}.",
         "",
     ]

@@ -265,11 +265,14 @@ def test_a_missing_checkpoint_stops_the_run_before_any_scoring(workspace: Path) 
     assert not (workspace / "missing_results").exists()
 
 
-def test_a_row_whose_checkpoint_is_gone_is_carried_from_its_record(workspace: Path) -> None:
+def test_a_row_whose_checkpoint_is_gone_is_carried_from_its_record(
+    workspace: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """A full run takes a row with no checkpoint on disk from the record an earlier run wrote
-    (results/<name>.json), marked with when it was measured; a record scored with other test
-    sets, code or limit is refused, and so is a row without any record."""
-    from bench import compare, compare_records
+    (results/<name>.json), marked with when it was measured, and times its architecture here
+    when its recipe still builds it; a record scored with other test sets, code or limit is
+    refused, and so is a row without any record."""
+    from bench import compare, compare_manifest, compare_records
     from bench.compare_records import StaleRecord
 
     results_dir, markdown = workspace / "recorded_results", workspace / "recorded.md"
@@ -280,23 +283,49 @@ def test_a_row_whose_checkpoint_is_gone_is_carried_from_its_record(workspace: Pa
         workspace / "maskgrasp.pt"
     )
 
+    # The row's checkpoint is gone; the recipe that wrote it is still in the recipes folder.
+    run_dir, recipes = workspace / "gone_run", workspace / "recipes"
+    recipes.mkdir()
+    model_config = "\n".join(
+        f"{key} = {json.dumps(value)}" for key, value in SMALL_MASKGRASP.items()
+    )
+    (recipes / "small.toml").write_text(
+        f'[run]\nout_dir = "{run_dir}"\n\n[model]\nname = "maskgrasp"\n\n'
+        f"[model.config]\n{model_config}\n"
+    )
     gone = workspace / "gone.toml"
-    gone.write_text((workspace / "compare.toml").read_text().replace('"maskgrasp.pt"', '"gone.pt"'))
-    second = compare.run(gone, True, results_dir, markdown, None, cache)
+    gone.write_text(
+        (workspace / "compare.toml")
+        .read_text()
+        .replace('"maskgrasp.pt"', f'"{run_dir / "model.pt"}"')
+    )
+    with monkeypatch.context() as patch:
+        patch.setattr(compare_manifest, "RECIPES", recipes)
+        second = compare.run(gone, True, results_dir, markdown, None, cache)
     rows = {row["name"]: row for row in second["models"]}
     for name in ("maskgrasp", "maskgrasp_shuffled_prompts"):
         assert rows[name]["carried"] is True
         assert rows[name]["accuracy"] == recorded[name]["accuracy"]
         assert rows[name]["measured"] == recorded[name]["measured"]
-    # The record stays the measurement it was; compare.json says the row was carried.
-    assert "carried" not in json.loads((results_dir / "maskgrasp.json").read_text())
+    assert rows["maskgrasp"]["timed_here"] is True
+    assert rows["maskgrasp"]["params"] == recorded["maskgrasp"]["params"]
+    # The record stays the measurement it was, latencies too; compare.json says it was carried.
+    record_now = json.loads((results_dir / "maskgrasp.json").read_text())
+    assert record_now == json.loads(json.dumps(recorded["maskgrasp"]))
     assert "carried" not in rows["ggcnn_text"]  # its checkpoint is here: measured again
     assert rows["ggcnn_text"]["measured"]["date"] >= recorded["ggcnn_text"]["measured"]["date"]
     text = markdown.read_text()
     assert "MaskGrasp (ours) †" in text and "GG-CNN + text †" not in text
     measured = recorded["maskgrasp"]["measured"]
-    assert f"measured MaskGrasp (ours): {measured['date']} at {measured['commit']} on " in text
+    run = f"{measured['date']} at {measured['commit']} on {measured['machine']}"
+    assert f"Measured {run}: MaskGrasp (ours), MaskGrasp (ours), shuffled prompts;" in text
+    assert "latencies are this run's, each architecture timed with fresh weights." in text
     assert measured["machine"] == compare_records.machine() and "(" in measured["machine"]
+
+    # Without its recipe the default architecture is not the recorded one: not timed here.
+    third = compare.run(gone, True, results_dir, markdown, None, cache)
+    assert "timed_here" not in {row["name"]: row for row in third["models"]}["maskgrasp"]
+    assert "except for MaskGrasp (ours), whose recipe no longer builds" in markdown.read_text()
 
     record = results_dir / "maskgrasp.json"
     stale = json.loads(record.read_text())
