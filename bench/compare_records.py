@@ -23,8 +23,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from maskgrasp.card import sha256_of
 
 REPO = Path(__file__).resolve().parents[1]
@@ -59,6 +57,8 @@ def _commit() -> str:
 def machine() -> str:
     """The CPU a measurement ran on, e.g. "AMD EPYC (AVX2)": latencies depend on it, and bf16
     speed on whether it has AMX (torch's capability names AVX512 / AVX2)."""
+    import torch
+
     model = platform.processor() or platform.machine()
     cpuinfo = Path("/proc/cpuinfo")
     if cpuinfo.is_file():
