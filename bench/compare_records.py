@@ -3,12 +3,14 @@ carried into a table whose machine no longer has that row's checkpoint.
 
 The comparison takes more CPU than one session here, and a session does not always find the
 previous one's `runs/`. So every row bench.compare writes (`results/<name>.json`) is stamped
-with when, at which commit and on which CPU it was measured, its checkpoint's sha256, and the digest of what
-its accuracy depends on besides its own weights (the scoring code, the test sets, the prompt
-limit: `bench.accuracy_cache.scoring_digest`). A later full run takes a manifest row whose checkpoint
-is missing from that record, if the record's digest is the current one, and the tables mark
-the row with the date it was measured; a record scored another way is an error that says to
-retrain the row (scripts/comparison.sh). Rows whose checkpoint is on disk are always measured.
+with when, at which commit and on which CPU it was measured, its checkpoint's sha256, and the
+digest of what its accuracy depends on besides its own weights (the scoring code, the test
+sets, the prompt limit: `bench.accuracy_cache.scoring_digest`). A later full run takes the
+accuracy of a manifest row whose checkpoint is missing from that record, if the record's digest
+is the current one (bench.compare times the architecture again on its own machine), and the
+tables mark the row with the date it was measured; a record scored another way is an error that
+says to retrain the row (scripts/comparison.sh). Rows whose checkpoint is on disk are always
+measured.
 
     row = stamp(row, scoring=digest, checkpoint=path)       # before writing results/<name>.json
     row = carried(Path("results"), "ggcnn_text", digest)    # None: no record; raises if stale
