@@ -34,23 +34,16 @@ class StaleRecord(ValueError):
     """A row's record was scored with other code, test sets or prompt limit than this run's."""
 
 
+def _git(*args: str) -> str:
+    completed = subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, check=True)
+    return completed.stdout.strip()
+
+
 def _commit() -> str:
     """The commit the measurement ran at, `+dirty` when the tree had uncommitted changes."""
     try:
-        head = subprocess.run(
-            ["git", "rev-parse", "--short=12", "HEAD"],
-            cwd=REPO,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-        changed = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=REPO,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
+        head = _git("rev-parse", "--short=12", "HEAD")
+        changed = _git("status", "--porcelain", "--untracked-files=no")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("+dirty" if changed else "")
