@@ -7,7 +7,7 @@
   bf16) ends a short run on the comparison's generator in bf16 no worse than in fp32 (within 5%
   of its loss).
 
-    python -m pytest -q tests/test_baseline_numerics.py      (~2 minutes on 2 cores)
+    python -m pytest -q tests/test_baseline_numerics.py      (9 minutes on an AVX2-only CPU, which emulates bf16)
 """
 
 from __future__ import annotations
@@ -78,8 +78,10 @@ def test_grconvnets_bf16_recipe_ends_a_short_run_no_worse_than_fp32(tmp_path: Pa
                 f"run.out_dir={tmp_path / precision}",
                 f"data.pool_dir={tmp_path / 'pools'}",
                 "data.pool_scenes=400",
-                "model.config.input_size=64",
-                "train.steps=120",
+                # Small enough for a CPU that emulates bf16 (AVX2 only: a 48² step of batch 8
+                # takes ~5 s in bf16 there against 0.4 s in fp32; 64² took 8 s).
+                "model.config.input_size=48",
+                "train.steps=80",
                 "train.batch_size=8",
                 "train.warmup_steps=10",
                 "train.log_every=20",
@@ -91,7 +93,7 @@ def test_grconvnets_bf16_recipe_ends_a_short_run_no_worse_than_fp32(tmp_path: Pa
         lines = (tmp_path / precision / "metrics.jsonl").read_text().splitlines()
         losses = [json.loads(line)["loss"] for line in lines if '"grasp"' in line]
         assert losses[-1] < 0.8 * losses[0], losses  # both learn
-        return float(np.mean(losses[-3:]))  # the last 60 steps
+        return float(np.mean(losses[-2:]))  # the last 40 steps
 
     # As it ships: bf16 where the CPU computes it natively (maskgrasp.fastpath.resolve_precision).
     assert load_recipe(GRCONVNET)["train"]["precision"] == "auto"
