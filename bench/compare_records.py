@@ -51,8 +51,11 @@ def _commit() -> str:
 
 def machine() -> str:
     """The CPU a measurement ran on, e.g. "AMD EPYC (AVX2)": latencies depend on it, and bf16
-    speed on whether it has AMX (torch's capability names AVX512 / AVX2)."""
+    speed on whether it computes bf16 natively (maskgrasp.fastpath.native_bf16: AMX,
+    AVX512-BF16); torch's capability names AVX512 / AVX2."""
     import torch
+
+    from maskgrasp.fastpath import native_bf16
 
     model = platform.processor() or platform.machine()
     cpuinfo = Path("/proc/cpuinfo")
@@ -62,8 +65,8 @@ def machine() -> str:
                 model = line.split(":", 1)[1].strip()
                 break
     capability = torch.backends.cpu.get_cpu_capability()
-    amx = " with AMX" if getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)() else ""
-    return f"{model} ({capability}{amx})"
+    native = " with native bf16" if native_bf16(torch.device("cpu")) else ""
+    return f"{model} ({capability}{native})"
 
 
 def stamp(row: dict[str, Any], *, scoring: str, checkpoint: Path | None) -> dict[str, Any]:

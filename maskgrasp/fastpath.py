@@ -95,9 +95,15 @@ class CachedForward(nn.Module):
 
 
 def prepare_pool(
-    recipe: dict[str, Any], core: Any, text: TextEncoder, rank: int, world: int
+    recipe: dict[str, Any],
+    core: Any,
+    text: TextEncoder,
+    rank: int,
+    world: int,
+    text_precision: str,
 ) -> ViewPool:
-    """Build (or finish building) this run's pool, then warm the text cache with its prompts."""
+    """Build (or finish building) this run's pool, then warm the text cache with its prompts,
+    embedded in `text_precision` (data.text_precision as resolved_numerics resolves it)."""
     data = recipe["data"]
     dtype, precision = str(data["feature_dtype"]), str(data["feature_precision"])
     key = [feature_key(core, dtype, precision)]
@@ -113,9 +119,6 @@ def prepare_pool(
         core.eval()
         built = pool.build(core, int(data["pool_workers"]), dtype, precision=precision)
         core.train(was_training)
-    text_precision = resolve_precision(
-        str(data["text_precision"]), text.device, "data.text_precision"
-    )
     cache = pool.dir / f"text_{text.name}_{text.max_tokens}_{text_precision}.pt"
     missing: list[str] = []
     if rank == 0:
@@ -210,6 +213,18 @@ def resolve_precision(setting: str, device: torch.device, key: str) -> str:
             stacklevel=2,
         )
     return setting
+
+
+def resolved_numerics(recipe: dict[str, Any], device: torch.device) -> dict[str, str]:
+    """The recipe's precision settings as this device runs them ("auto" resolved), by key:
+    what the grasp stage and the pool's text embeddings use, and what checkpoints record."""
+    return {
+        key: resolve_precision(str(recipe[section][name]), device, key)
+        for key, section, name in (
+            ("train.precision", "train", "precision"),
+            ("data.text_precision", "data", "text_precision"),
+        )
+    }
 
 
 def trunk_dtype(precision: str) -> torch.dtype | None:

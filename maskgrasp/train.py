@@ -45,7 +45,7 @@ from maskgrasp.fastpath import (
     numerics,
     prepare_pool,
     rendered_views,
-    resolve_precision,
+    resolved_numerics,
     uses_fast_path,
 )
 from maskgrasp.losses import maskgrasp_losses, segmentation_loss
@@ -114,8 +114,10 @@ def run_stage(
     world: int,
     out_dir: Path,
     state: dict[str, Any],
+    resolved: dict[str, str],
 ) -> None:
-    """Train one stage to its step budget, resuming from `state` when it holds this stage."""
+    """Train one stage to its step budget, resuming from `state` when it holds this stage;
+    `resolved`: the recipe's precisions as this device runs them (resolved_numerics)."""
     core: Any = unwrap(model)
     settings = recipe["segmentation" if stage == "segmentation" else "train"]
     train = recipe["train"]
@@ -140,7 +142,11 @@ def run_stage(
     average = weight_average(core, float(train["ema_decay"])) if stage == "grasp" else None
     if average is not None and "weight_average" in state:
         average.load_state_dict(state["weight_average"])
-    pool = prepare_pool(recipe, core, text, rank, world) if fast else None
+    pool = (
+        prepare_pool(recipe, core, text, rank, world, resolved["data.text_precision"])
+        if fast
+        else None
+    )
     if pool is not None and rank == 0:
         with (out_dir / "metrics.jsonl").open("a") as handle:
             record = {"stage": "pool", "dir": str(pool.dir), **pool.setup, "time": time.time()}
@@ -180,11 +186,7 @@ def run_stage(
             world,
         )
     )
-    precision = (
-        resolve_precision(str(train["precision"]), device, "train.precision")
-        if stage == "grasp"
-        else "fp32"
-    )
+    precision = resolved["train.precision"] if stage == "grasp" else "fp32"
     stride = int(getattr(core.config, "feature_stride", 4))
     size_reference = float(getattr(core.config, "size_reference", 16.0))
     log_path = out_dir / "metrics.jsonl"
@@ -322,6 +324,7 @@ def train(recipe: dict[str, Any]) -> Path:
         set_rng_state(state["rng"])
         if rank == 0:
             print(f"resuming {last}: stage {state['stage']}, step {state['step']}")
+    resolved = resolved_numerics(recipe, device)  # once: an explicit emulated bf16 warns once
     timings: dict[str, float] = {}
     stages = ["grasp"]
     core_config = getattr(model, "config", None)
@@ -336,7 +339,7 @@ def train(recipe: dict[str, Any]) -> Path:
         stages = ["grasp"]
     for stage in stages:
         started = time.perf_counter()
-        run_stage(stage, model, recipe, text, device, rank, world, out_dir, state)
+        run_stage(stage, model, recipe, text, device, rank, world, out_dir, state, resolved)
         timings[f"{stage}_seconds"] = time.perf_counter() - started
     final = out_dir / "model.pt"
     if rank == 0:
@@ -344,13 +347,7 @@ def train(recipe: dict[str, Any]) -> Path:
         extra = {
             "timings": timings,
             # What "auto" chose on this machine (maskgrasp.fastpath.resolve_precision).
-            "numerics": {
-                key: resolve_precision(str(recipe[section][name]), device, key)
-                for key, section, name in (
-                    ("train.precision", "train", "precision"),
-                    ("data.text_precision", "data", "text_precision"),
-                )
-            },
+            "numerics": resolved,
             # This run's recipe pretrains segmentation (a resumed grasp stage included).
             "segmentation_steps": int(recipe["segmentation"]["steps"]) if pretrain else 0,
             "world_size": world,

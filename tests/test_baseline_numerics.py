@@ -7,7 +7,8 @@
   bf16) ends a short run on the comparison's generator in bf16 no worse than in fp32 (within 5%
   of its loss).
 
-    python -m pytest -q tests/test_baseline_numerics.py      (9 minutes on an AVX2-only CPU, which emulates bf16)
+    python -m pytest -q tests/test_baseline_numerics.py
+    (9 minutes on an AVX2-only CPU, which emulates bf16)
 """
 
 from __future__ import annotations
