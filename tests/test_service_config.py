@@ -1,7 +1,6 @@
 """Service behaviour that depends on configuration, each on its own real server:
 presence threshold (found / not found), API key (the demo page stays open), CORS, streamed
-body limit, JSON `attention` for visualize, overload 503 with Retry-After and the request
-timeout 504.
+body limit, JSON `attention` for visualize, and the request timeout 504 (its slot given back).
 
     python -m pytest -q tests/test_service_config.py
 """
@@ -11,6 +10,7 @@ from __future__ import annotations
 import base64
 import concurrent.futures
 import io
+import time
 from pathlib import Path
 
 import httpx
@@ -107,7 +107,9 @@ def test_json_visualize_carries_attention(tiny_model_dir: Path) -> None:
     assert wrong_type.json()["error"]["code"] == "validation_error"
 
 
-def test_overload_is_503_at_once_and_slow_requests_504(default_model_dir: Path) -> None:
+def test_slow_requests_are_504_and_give_their_slot_back(default_model_dir: Path) -> None:
+    # Whether a concurrent request meets a held slot (503) depends on timing here; the 503
+    # itself is pinned down over raw sockets in tests/test_service_admission.py.
     env = {
         "MASKGRASP_MAX_CONCURRENT_INFERENCES": "1",
         "MASKGRASP_MAX_QUEUED_REQUESTS": "0",
@@ -120,10 +122,17 @@ def test_overload_is_503_at_once_and_slow_requests_504(default_model_dir: Path) 
         with concurrent.futures.ThreadPoolExecutor(8) as pool:
             responses = list(pool.map(lambda _: grasp(server.base_url, image), range(8)))
         statuses = sorted(response.status_code for response in responses)
-        assert set(statuses) <= {503, 504}, statuses
-        assert 504 in statuses and 503 in statuses
+        assert set(statuses) <= {503, 504} and 504 in statuses, statuses
         for response in responses:
             assert response.json()["error"]["code"] in ("overloaded", "timeout")
             if response.json()["error"]["code"] == "overloaded":
                 assert response.headers["retry-after"] == "1"
+        # The slot comes back once a timed-out request's threads are done (a model run at
+        # most): a later request is admitted again, and times out too.
+        for _ in range(3):
+            give_up = time.monotonic() + 10.0
+            while (response := grasp(server.base_url, image)).status_code == 503:
+                assert time.monotonic() < give_up, "the slot never came back"
+                time.sleep(0.05)
+            assert response.status_code == 504, response.text
         assert httpx.get(server.base_url + "/healthz").status_code == 200
