@@ -4,6 +4,7 @@
 # workers (one test file per worker at a time: module fixtures are built once), then the
 # files that start servers, a Ray cluster, containers or a browser (the `serial` marker,
 # tests/conftest.py), alone. Extra arguments go to both phases; a phase they leave empty passes.
+# Each phase ends with its 25 slowest tests, to keep CI's duration in view.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/install_system_tools.sh
@@ -13,6 +14,6 @@ echo "disk: $(df -h --output=avail . | tail -1 | tr -d ' ') free here, $(df -h -
 ruff check .
 ruff format --check .
 mypy maskgrasp service export bench maskgrasp_client
-phase() { python -m pytest -q "$@" || [ $? -eq 5 ]; }  # 5: nothing selected
+phase() { python -m pytest -q --durations=25 "$@" || [ $? -eq 5 ]; }  # 5: nothing selected
 phase -n 2 --dist loadfile -m "not serial" "$@"
 phase -m serial "$@"
