@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Set up everything and run the whole test suite (what CI runs): lint, types, tests.
 # The tests run in two phases: first everything that only computes, on two pytest-xdist
-# workers (one test file per worker at a time: module fixtures are built once), then the
+# workers (one test file per worker at a time: module fixtures are built once; each worker's
+# torch gets its share of the cores, tests/conftest.py), then the
 # files that start servers, a Ray cluster, containers or a browser (the `serial` marker,
 # tests/conftest.py), alone. Extra arguments go to both phases; a phase they leave empty passes.
 # Each phase ends with its 25 slowest tests, to keep CI's duration in view.

@@ -33,6 +33,25 @@ import httpx
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+ORIGINAL_ENVIRONMENT = dict(os.environ)
+
+
+def share_the_cores_between_workers() -> None:
+    """One OpenMP thread pool per pytest-xdist worker, sized to its share of the cores.
+
+    Left alone, every worker's torch takes all the cores: two workers on two cores then run
+    four spinning threads, and a training step took 5.8 s in each of two processes against 1.0 s
+    with one thread each (0.86 s alone with two). Set before torch is imported; subprocesses
+    (exports, trainings) inherit it. An OMP_NUM_THREADS already set is kept."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if workers > 1:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (cores or 1) // workers)))
+
+
+share_the_cores_between_workers()
 DEFAULT_MODEL_DIR = REPO_ROOT / "models" / "default"
 SERVER_START_TIMEOUT_S = 60.0
 # Test files that start servers (start_server, live_server, bench.load, Ray Serve, podman,

@@ -1,15 +1,18 @@
 """The suite's two phases (scripts/test.sh): every test file that starts a server, a cluster, a
-container or a browser runs in the serial phase, alone; the rest may share the CPU.
+container or a browser runs in the serial phase, alone; the rest share the CPU, each pytest-xdist
+worker with its share of the cores (tests/conftest.py).
 
     python -m pytest -q tests/test_suite_phases.py
 """
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
-from conftest import REPO_ROOT, SERIAL_FILES
+import pytest
+from conftest import ORIGINAL_ENVIRONMENT, REPO_ROOT, SERIAL_FILES, share_the_cores_between_workers
 
 # What a test file does when it needs the machine to itself: a service process or an
 # in-process uvicorn server, bench.load's spawned server, Ray Serve, podman, Chromium.
@@ -31,3 +34,19 @@ def test_every_file_that_starts_a_server_runs_in_the_serial_phase() -> None:
 def test_ci_runs_both_phases() -> None:
     script = (REPO_ROOT / "scripts" / "test.sh").read_text()
     assert '-m "not serial"' in script and "-m serial" in script
+
+
+def test_each_worker_gets_its_share_of_the_cores(monkeypatch: pytest.MonkeyPatch) -> None:
+    cores = len(os.sched_getaffinity(0))
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if workers > 1 and "OMP_NUM_THREADS" not in ORIGINAL_ENVIRONMENT:  # this very run
+        import torch
+
+        assert torch.get_num_threads() * workers <= max(cores, workers)
+    monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", "2")
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    share_the_cores_between_workers()
+    assert os.environ["OMP_NUM_THREADS"] == str(max(1, cores // 2))
+    monkeypatch.setenv("OMP_NUM_THREADS", "7")  # one the caller chose is kept
+    share_the_cores_between_workers()
+    assert os.environ["OMP_NUM_THREADS"] == "7"
