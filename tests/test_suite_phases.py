@@ -40,9 +40,9 @@ def test_each_worker_gets_its_share_of_the_cores(monkeypatch: pytest.MonkeyPatch
     cores = len(os.sched_getaffinity(0))
     workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     if workers > 1 and "OMP_NUM_THREADS" not in ORIGINAL_ENVIRONMENT:  # this very run
-        import torch
-
-        assert torch.get_num_threads() * workers <= max(cores, workers)
+        # What torch reads when it loads and subprocesses inherit (a bench's main() may set
+        # torch's threads for its own figures later, in-process).
+        assert os.environ["OMP_NUM_THREADS"] == str(max(1, cores // workers))
     monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", "2")
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
     share_the_cores_between_workers()
