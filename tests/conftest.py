@@ -32,7 +32,11 @@ from typing import Any
 import httpx
 import pytest
 
+from maskgrasp.sessions import default_intra_op_threads
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_MODEL_DIR = REPO_ROOT / "models" / "default"
+SERVER_START_TIMEOUT_S = 60.0
 
 
 ORIGINAL_ENVIRONMENT = dict(os.environ)
@@ -47,13 +51,10 @@ def share_the_cores_between_workers() -> None:
     (exports, trainings) inherit it. An OMP_NUM_THREADS already set is kept."""
     workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     if workers > 1:
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-        os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (cores or 1) // workers)))
+        os.environ.setdefault("OMP_NUM_THREADS", str(default_intra_op_threads(workers)))
 
 
 share_the_cores_between_workers()
-DEFAULT_MODEL_DIR = REPO_ROOT / "models" / "default"
-SERVER_START_TIMEOUT_S = 60.0
 # Test files that start servers (start_server, live_server, bench.load, Ray Serve, podman,
 # Chromium) or hold requests to deadlines; tests/test_suite_phases.py keeps the list complete.
 SERIAL_FILES = frozenset(
