@@ -3,8 +3,8 @@
 - `segmentation_loss`: foreground BCE + pull/push instance-embedding loss (pre-training stage);
 - `proposal_loss`: dense graspability (focal BCE on a Gaussian heat of every grasp centre)
   plus rectangle regression at the cells next to a centre (text-agnostic: all objects);
-- `match_proposals`: a cheap torch approximation of the success metric that marks which
-  proposals hit one of the target's ground-truth grasps;
+- the grasp loss's labels, which proposals hit one of the target's ground-truth grasps, come
+  from maskgrasp.matching (`loss.match`: a conservative stand-in or the benchmark's criterion);
 - `grasp_loss`: the paper's L_grasp (graspable / ungraspable cross-entropy on the matched
   proposals + β·smoothL1 on the positives, β = 1.4), plus a listwise term for the top-1;
 - `correspondence_loss`: the paper's triplet L_cor between L2-normalised z^vis_m and z^seg_m
@@ -19,11 +19,13 @@ Every loss is finite on empty cases (no ground-truth grasps, absent targets).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch
 import torch.nn.functional as F
 
 from maskgrasp.losses_names import name_contrast_loss
+from maskgrasp.matching import match_proposals
 from maskgrasp.model.proposal_head import (
     COS_2T,
     GRASPABILITY,
@@ -34,14 +36,6 @@ from maskgrasp.model.proposal_head import (
     SIN_2T,
     cell_centres,
 )
-
-MAX_ANGLE_ERROR = math.radians(30.0)
-
-
-def _angle_difference(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """|a - b| modulo π (grasps are symmetric under a half turn), in [0, π/2]."""
-    difference = torch.remainder(a - b, math.pi)
-    return torch.minimum(difference, math.pi - difference)
 
 
 # ------------------------------------------------------------------ segmentation pre-training
@@ -152,44 +146,6 @@ def proposal_loss(
 
 
 # ------------------------------------------------------------------ language-conditioned grasp
-def match_proposals(
-    pred_rects: torch.Tensor,
-    gt_grasps: torch.Tensor,
-    gt_grasps_valid: torch.Tensor,
-    centre_tolerance: float = 0.4,
-    size_ratio: float = 2.0,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Proposals [B,M,5] vs target grasps [B,G,5] -> (positive [B,M] bool, matched gt [B,M]).
-
-    A proposal matches a grasp when its centre lies within `centre_tolerance` of the grasp's
-    opening and jaw along the grasp's own axes, its angle is within 30°, and its opening is
-    within `size_ratio` of the grasp's: a cheap stand-in for IoU > 0.25 and angle < 30°.
-    """
-    batch, proposals = pred_rects.shape[:2]
-    if gt_grasps.shape[1] == 0:
-        positive = torch.zeros(batch, proposals, dtype=torch.bool, device=pred_rects.device)
-        return positive, torch.zeros(batch, proposals, dtype=torch.long, device=pred_rects.device)
-    rects = pred_rects.detach()
-    gt = gt_grasps[:, None, :, :]  # [B,1,G,5]
-    dx = rects[:, :, None, 0] - gt[..., 0]  # [B,M,G]
-    dy = rects[:, :, None, 1] - gt[..., 1]  # [B,M,G]
-    cos, sin = torch.cos(gt[..., 4]), torch.sin(gt[..., 4])
-    along_w = (dx * cos - dy * sin).abs() / gt[..., 2].clamp(min=1.0)
-    along_h = (dx * sin + dy * cos).abs() / gt[..., 3].clamp(min=1.0)
-    opening = rects[:, :, None, 2] / gt[..., 2].clamp(min=1.0)
-    angle_ok = _angle_difference(rects[:, :, None, 4], gt[..., 4]) < MAX_ANGLE_ERROR
-    hits = (
-        (along_w <= centre_tolerance)
-        & (along_h <= centre_tolerance)
-        & angle_ok
-        & (opening <= size_ratio)
-        & (opening >= 1.0 / size_ratio)
-        & gt_grasps_valid[:, None, :]
-    )  # [B,M,G]
-    distance = (along_w**2 + along_h**2).masked_fill(~hits, float("inf"))
-    return hits.any(-1), distance.argmin(-1)
-
-
 def listwise_shares(
     target: torch.Tensor,
     pred_rects: torch.Tensor,
@@ -338,7 +294,7 @@ def same_object_pairs(instance_ids: torch.Tensor) -> torch.Tensor:
 
 
 # ------------------------------------------------------------------ MaskGrasp total
-LOSS_DEFAULTS = {
+LOSS_DEFAULTS: dict[str, float | bool | str] = {
     "beta": 1.4,  # paper: smoothL1 weight in L_grasp
     "correspondence_weight": 0.8,  # paper: λ_c
     "correspondence_margin": 0.1,  # paper: α
@@ -349,6 +305,7 @@ LOSS_DEFAULTS = {
     "listwise_centre_focus": 0.0,  # 0: even shares over the positives (listwise_shares)
     "name_contrast_weight": 0.0,  # maskgrasp.losses_names; needs name_contrast_prompts > 0
     "name_contrast_prompts": 0,  # R other batch prompts scored per row (the model's 2nd decode)
+    "match": "stand-in",  # which proposals are positives: maskgrasp.matching.MATCH_RULES
 }
 
 
@@ -357,10 +314,10 @@ def maskgrasp_losses(
     batch: dict[str, torch.Tensor],
     stride: int,
     size_reference: float,
-    weights: dict[str, float | bool] | None = None,
+    weights: dict[str, float | bool | str] | None = None,
 ) -> dict[str, torch.Tensor]:
     """L_total = L_grasp + λ_c·L_cor + proposal and presence terms (grasp stage)."""
-    w = {**LOSS_DEFAULTS, **(weights or {})}
+    w: dict[str, Any] = {**LOSS_DEFAULTS, **(weights or {})}
     gt_grasps = batch["gt_grasps"]
     gt_valid = batch["gt_grasps_valid"] & batch["gt_present"][:, None]
     proposals = proposal_loss(
@@ -370,7 +327,9 @@ def maskgrasp_losses(
         stride,
         size_reference,
     )
-    positive, matched = match_proposals(outputs["pred_rects"], gt_grasps, gt_valid)
+    positive, matched = match_proposals(
+        outputs["pred_rects"], gt_grasps, gt_valid, rule=str(w["match"])
+    )
     grasp = grasp_loss(
         outputs["pred_scores"],
         outputs["pred_rects"],

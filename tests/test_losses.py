@@ -18,12 +18,12 @@ from maskgrasp.losses import (
     grasp_loss,
     listwise_shares,
     maskgrasp_losses,
-    match_proposals,
     presence_loss,
     proposal_loss,
     segmentation_loss,
 )
-from maskgrasp.metrics import grasp_success
+from maskgrasp.matching import match_proposals
+from maskgrasp.metrics import grasp_matches, grasp_success
 
 
 def test_correspondence_loss_by_hand() -> None:
@@ -103,6 +103,37 @@ def test_match_is_a_conservative_stand_in_for_the_metric() -> None:
     marked = positive[0].numpy()
     assert marked.sum() > 20 and success.sum() > 20
     assert success[marked].mean() > 0.8  # what the loss calls positive mostly succeeds
+
+
+def test_the_official_match_is_the_metric_and_ignores_padding() -> None:
+    rng = np.random.default_rng(1)
+    gt = np.array([[60.0, 60.0, 14.0, 6.0, 0.4], [90.0, 70.0, 18.0, 8.0, -1.0]])
+    proposals = np.concatenate([gt[0] + rng.normal(0, 1, (150, 5)) * [4, 4, 3, 1.5, 0.3],
+                                gt[1] + rng.normal(0, 1, (150, 5)) * [4, 4, 3, 1.5, 0.3]])  # fmt: skip
+    proposals[:, 2:4] = np.abs(proposals[:, 2:4]) + 1.0
+    padded = np.concatenate([gt, [[60.0, 60.0, 14.0, 6.0, 0.4]]])  # a padding row on grasp 0
+    positive, matched = match_proposals(
+        torch.tensor(proposals[None], dtype=torch.float32),
+        torch.tensor(padded[None], dtype=torch.float32),
+        torch.tensor([[True, True, False]]),
+        rule="official",
+    )
+    hits = [
+        grasp_matches(geometry.to_grasp_anything(p)[0], geometry.to_grasp_anything(gt))
+        for p in proposals.astype(np.float32)
+    ]
+    assert positive[0].tolist() == [bool(h.any()) for h in hits]
+    assert 50 < int(positive.sum()) < 290
+    for row in np.nonzero(positive[0].numpy())[0]:
+        assert hits[row][int(matched[0, row])]  # the matched grasp is one it hits
+    stand_in, _ = match_proposals(
+        torch.tensor(proposals[None], dtype=torch.float32),
+        torch.tensor(gt[None], dtype=torch.float32),
+        torch.ones(1, 2, dtype=torch.bool),
+    )
+    assert int(positive.sum()) > int(stand_in.sum())  # the stand-in is the stricter rule
+    with pytest.raises(ValueError, match="loss.match"):
+        match_proposals(torch.zeros(1, 1, 5), torch.zeros(1, 1, 5), torch.ones(1, 1), rule="iou")
 
 
 def test_listwise_shares_even_or_centre_focused() -> None:
