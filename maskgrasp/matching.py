@@ -5,7 +5,7 @@ Two rules (the recipe's `loss.match`):
   opening and jaw, angle < 30°, opening within 2×), conservative: on the shipped model's
   rankings (benchmark v1 val) 99.6% of its hits succeed by the metric, but it finds only ~79%
   of the proposals that do;
-- "official": the benchmark's own criterion (maskgrasp.metrics.grasp_pair_matches: angle ≤ 30°
+- "official": the benchmark's own criterion (maskgrasp.metrics.grasp_match_matrix: angle ≤ 30°
   and rotated IoU > 0.25), on the detached rectangles in numpy; the labels carry no gradient.
 
 Both return (positive [B,M] bool, matched [B,M] index of the hit grasp nearest to the
@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from maskgrasp import geometry
-from maskgrasp.metrics import grasp_pair_matches
+from maskgrasp.metrics import grasp_match_matrix
 
 MAX_ANGLE_ERROR = math.radians(30.0)
 MATCH_RULES = ("stand-in", "official")
@@ -77,16 +77,18 @@ def match_proposals(
 def official_hits(
     rects: torch.Tensor, gt_grasps: torch.Tensor, gt_grasps_valid: torch.Tensor
 ) -> torch.Tensor:
-    """[B,M,G] bool: proposal m succeeds on grasp g by the benchmark's criterion, every valid
-    (row, proposal, grasp) triple in one `grasp_pair_matches` call."""
-    batch, proposals, grasps = rects.shape[0], rects.shape[1], gt_grasps.shape[1]
-    valid = gt_grasps_valid[:, None, :].expand(batch, proposals, grasps)  # [B,M,G]
-    row, proposal, grasp = (index.cpu().numpy() for index in torch.nonzero(valid, as_tuple=True))
+    """[B,M,G] bool: proposal m succeeds on grasp g by the benchmark's criterion. One
+    `grasp_match_matrix` call a row: batching the rows into one call measured no faster (the
+    rotated IoU of the angle-close, touching pairs is the cost, not the calls)."""
+    hits = np.zeros((*rects.shape[:2], gt_grasps.shape[1]), dtype=bool)
     rects_np = rects.detach().float().cpu().numpy()
     gt_np = gt_grasps.detach().float().cpu().numpy()
-    hits = np.zeros((batch, proposals, grasps), dtype=bool)
-    hits[row, proposal, grasp] = grasp_pair_matches(
-        geometry.to_grasp_anything(rects_np[row, proposal]),
-        geometry.to_grasp_anything(gt_np[row, grasp]),
-    )
+    valid_np = gt_grasps_valid.cpu().numpy()
+    for row in range(rects.shape[0]):
+        (columns,) = np.nonzero(valid_np[row])
+        if len(columns):
+            hits[row][:, columns] = grasp_match_matrix(
+                geometry.to_grasp_anything(rects_np[row]),
+                geometry.to_grasp_anything(gt_np[row, columns]),
+            )
     return torch.from_numpy(hits).to(rects.device)

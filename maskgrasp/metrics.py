@@ -20,7 +20,6 @@ __all__ = [
     "bootstrap_interval",
     "grasp_iou",
     "grasp_match_matrix",
-    "grasp_pair_matches",
     "grasp_matches",
     "grasp_success",
     "harmonic_mean",
@@ -53,32 +52,6 @@ def grasp_iou(pred: ArrayLike, gts: ArrayLike) -> NDArray[np.float64]:
     return rotated_iou(_as_ours(pred_labels)[0], _as_ours(gt_labels))
 
 
-def grasp_pair_matches(
-    preds: ArrayLike,
-    gts: ArrayLike,
-    iou_threshold: float = 0.25,
-    angle_threshold_deg: float = 30.0,
-) -> NDArray[np.bool_]:
-    """Whether each of `preds` (N, 5) matches the ground-truth grasp beside it in `gts` (N, 5):
-    angle ≤ 30° and IoU > 0.25 → (N,), the IoU computed only for the angle-close pairs whose
-    areas could give that IoU (IoU ≤ the smaller area over the larger)."""
-    pred_labels, gt_labels = _labels(preds), _labels(gts)
-    result = np.zeros(len(pred_labels), dtype=bool)
-    if result.size == 0:
-        return result
-    # Angles in degrees, compared modulo 180°: exact at the 30° boundary for integer labels.
-    turn = gt_labels[:, 4] - pred_labels[:, 4]
-    difference = np.abs(np.mod(turn + 90.0, 180.0) - 90.0)
-    pred_area = pred_labels[:, 2] * pred_labels[:, 3]
-    gt_area = gt_labels[:, 2] * gt_labels[:, 3]
-    possible = np.minimum(pred_area, gt_area) > iou_threshold * np.maximum(pred_area, gt_area)
-    (rows,) = np.nonzero((difference <= angle_threshold_deg) & possible)
-    if len(rows):
-        overlaps = rotated_iou_pairs(_as_ours(pred_labels[rows]), _as_ours(gt_labels[rows]))
-        result[rows] = overlaps > iou_threshold
-    return result
-
-
 def grasp_match_matrix(
     preds: ArrayLike,
     gts: ArrayLike,
@@ -86,15 +59,19 @@ def grasp_match_matrix(
     angle_threshold_deg: float = 30.0,
 ) -> NDArray[np.bool_]:
     """Which of `gts` (G, 5) each of `preds` (P, 5) matches: angle ≤ 30° and IoU > 0.25 →
-    (P, G), every pair in one vectorised `grasp_pair_matches` call."""
+    (P, G), every angle-close pair's IoU in one vectorised call."""
     pred_labels, gt_labels = _labels(preds), _labels(gts)
-    rows, columns = np.meshgrid(
-        np.arange(len(pred_labels)), np.arange(len(gt_labels)), indexing="ij"
-    )
-    matches = grasp_pair_matches(
-        pred_labels[rows.ravel()], gt_labels[columns.ravel()], iou_threshold, angle_threshold_deg
-    )
-    return matches.reshape(len(pred_labels), len(gt_labels))
+    result = np.zeros((len(pred_labels), len(gt_labels)), dtype=bool)
+    if result.size == 0:
+        return result
+    # Angles in degrees, compared modulo 180°: exact at the 30° boundary for integer labels.
+    turn = gt_labels[None, :, 4] - pred_labels[:, None, 4]  # (P, G)
+    difference = np.abs(np.mod(turn + 90.0, 180.0) - 90.0)
+    rows, columns = np.nonzero(difference <= angle_threshold_deg)
+    if len(rows):
+        overlaps = rotated_iou_pairs(_as_ours(pred_labels[rows]), _as_ours(gt_labels[columns]))
+        result[rows, columns] = overlaps > iou_threshold
+    return result
 
 
 def grasp_matches(
