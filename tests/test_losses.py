@@ -208,6 +208,10 @@ def test_full_loss_finite_on_an_absent_target() -> None:
     assert all(torch.isfinite(v) for v in losses.values())
     losses["loss"].backward()
     assert outputs["pred_presence"].grad is not None
+    official = maskgrasp_losses(outputs, target, 4, 16.0, weights={"match": "official"})
+    assert all(torch.isfinite(v) for v in official.values())
+    with pytest.raises(ValueError, match="loss.match"):
+        maskgrasp_losses(outputs, target, 4, 16.0, weights={"match": "nearest"})
 
 
 def test_proposal_loss_prefers_the_right_map() -> None:
@@ -270,3 +274,12 @@ def test_a_name_contrast_weight_needs_prompts_and_the_other_way_round() -> None:
             load_recipe(None, overrides)
     both = ["loss.name_contrast_weight=0.5", "loss.name_contrast_prompts=4"]
     assert load_recipe(None, both)["loss"]["name_contrast_prompts"] == 4
+
+
+def test_a_recipe_names_a_match_rule_the_loss_knows() -> None:
+    from maskgrasp.recipe import load_recipe
+
+    assert load_recipe(None, ["loss.match=official"])["loss"]["match"] == "official"
+    assert load_recipe(None)["loss"]["match"] == "stand-in"
+    with pytest.raises(ValueError, match="loss.match must be one of"):
+        load_recipe(None, ["loss.match=iou"])
