@@ -29,8 +29,16 @@ MAX_ANGLE_ERROR = math.radians(30.0)
 MATCH_RULES = ("stand-in", "official")
 
 
-def angle_difference(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """|a - b| modulo π (grasps are symmetric under a half turn), in [0, π/2]."""
+def check_match_rule(rule: str) -> None:
+    """The one check of a `loss.match` value: the recipe runs it when it loads (not an hour into
+    a run, after the pool is built), the loss on every call."""
+    if rule not in MATCH_RULES:
+        raise ValueError(f"loss.match must be one of {MATCH_RULES}, got {rule!r}")
+
+
+def _angle_difference(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """|a - b| modulo π (grasps are symmetric under a half turn), in [0, π/2]; the torch twin of
+    maskgrasp.geometry.angle_difference for the stand-in's batched test."""
     difference = torch.remainder(a - b, math.pi)
     return torch.minimum(difference, math.pi - difference)
 
@@ -44,8 +52,7 @@ def match_proposals(
     size_ratio: float = 2.0,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Proposals [B,M,5] vs target grasps [B,G,5] -> (positive [B,M] bool, matched gt [B,M])."""
-    if rule not in MATCH_RULES:
-        raise ValueError(f"loss.match must be one of {MATCH_RULES}, got {rule!r}")
+    check_match_rule(rule)
     batch, proposals = pred_rects.shape[:2]
     if gt_grasps.shape[1] == 0:
         positive = torch.zeros(batch, proposals, dtype=torch.bool, device=pred_rects.device)
@@ -61,7 +68,7 @@ def match_proposals(
         hits = official_hits(rects, gt_grasps, gt_grasps_valid)
     else:
         opening = rects[:, :, None, 2] / gt[..., 2].clamp(min=1.0)
-        angle_ok = angle_difference(rects[:, :, None, 4], gt[..., 4]) < MAX_ANGLE_ERROR
+        angle_ok = _angle_difference(rects[:, :, None, 4], gt[..., 4]) < MAX_ANGLE_ERROR
         hits = (
             (along_w <= centre_tolerance)
             & (along_h <= centre_tolerance)

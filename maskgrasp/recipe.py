@@ -18,7 +18,7 @@ from typing import Any
 
 from maskgrasp.losses import LOSS_DEFAULTS
 from maskgrasp.losses_names import check_name_contrast_settings
-from maskgrasp.matching import MATCH_RULES
+from maskgrasp.matching import check_match_rule
 
 DEFAULT_RECIPE: dict[str, Any] = {
     "run": {"name": "maskgrasp", "out_dir": "runs/maskgrasp", "seed": 0, "device": "auto"},
@@ -134,10 +134,7 @@ def load_recipe(path: str | Path | None, overrides: list[str] | None = None) -> 
         node[leaf] = _parse_value(text.strip())
     check_recipe_keys(recipe, DEFAULT_RECIPE)
     check_name_contrast_settings(recipe["loss"])
-    if recipe["loss"]["match"] not in MATCH_RULES:  # here, not after an hour of pool building
-        raise ValueError(
-            f"loss.match must be one of {MATCH_RULES}, got {recipe['loss']['match']!r}"
-        )
+    check_match_rule(recipe["loss"]["match"])
     return recipe
 
 
