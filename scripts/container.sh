@@ -91,10 +91,12 @@ case "${1:-}" in
     podman build --format docker "${PODMAN_FLAGS[@]}" "${LIMITS[@]}" "${build_args[@]}" -t "$IMAGE" -f Dockerfile .
     # Each rebuild leaves the previous image untagged; on a machine that builds often those
     # filled the disk. Dangling images only: the current images' layers stay as the build cache.
-    # Housekeeping, not the build: podman refuses the whole prune when any dangling image is
-    # still held by a container (a build's own working container, or one left running), and
-    # that must not fail a build that succeeded.
-    podman image prune -f >/dev/null 2>&1 || echo "note: podman image prune skipped (an image is in use)" >&2
+    # Housekeeping, not the build: podman refuses the whole prune when a dangling image is held
+    # by a buildah working container (one a killed build leaves behind; `podman ps -a
+    # --external` lists them), and that must not fail a build that succeeded.
+    if ! pruned=$(podman image prune -f 2>&1 >/dev/null); then
+      echo "note: podman image prune skipped: $pruned" >&2
+    fi
     ;;
   run)
     port="${2:-8000}"
