@@ -9,7 +9,8 @@
   proposals + β·smoothL1 on the positives, β = 1.4), plus a listwise term for the top-1;
 - `correspondence_loss`: the paper's triplet L_cor between L2-normalised z^vis_m and z^seg_m
   with hardest negatives, margin α = 0.1;
-- `presence_loss`: BCE of the presence logit against gt_present.
+- `presence_loss`: BCE of the presence logit against gt_present;
+- `quality_loss`: BCE of the prompt-free grasp-quality logit against every object's grasps.
 
 Every loss is finite on empty cases (no ground-truth grasps, absent targets).
 
@@ -259,6 +260,18 @@ def presence_loss(pred_presence: torch.Tensor, gt_present: torch.Tensor) -> torc
     return F.binary_cross_entropy_with_logits(pred_presence, gt_present.to(pred_presence.dtype))
 
 
+def quality_loss(
+    pred_quality: torch.Tensor,
+    pred_rects: torch.Tensor,
+    gt_all_grasps: torch.Tensor,
+    gt_all_grasps_valid: torch.Tensor,
+) -> torch.Tensor:
+    """BCE of each proposal's grasp-quality logit [B,M] against "it hits a grasp of some
+    object" (the stand-in rule, every object's grasps: the prompt plays no part)."""
+    good, _ = match_proposals(pred_rects, gt_all_grasps, gt_all_grasps_valid)  # [B,M]
+    return F.binary_cross_entropy_with_logits(pred_quality, good.to(pred_quality.dtype))
+
+
 def instance_ids_at(
     points: torch.Tensor, gt_instance_masks: torch.Tensor, gt_instance_masks_valid: torch.Tensor
 ) -> torch.Tensor:
@@ -306,6 +319,7 @@ LOSS_DEFAULTS: dict[str, float | bool | str] = {
     "name_contrast_weight": 0.0,  # maskgrasp.losses_names; needs name_contrast_prompts > 0
     "name_contrast_prompts": 0,  # R other batch prompts scored per row (the model's 2nd decode)
     "match": "stand-in",  # which proposals are positives: maskgrasp.matching.MATCH_RULES
+    "quality_weight": 0.0,  # quality_loss; needs model.config.grasp_quality
 }
 
 
@@ -358,6 +372,14 @@ def maskgrasp_losses(
             outputs["other_prompt_similarity"],
         )
         total = total + float(w["name_contrast_weight"]) * extra["name_contrast"]
+    if "pred_quality" in outputs and float(w["quality_weight"]) > 0:
+        extra["quality"] = quality_loss(
+            outputs["pred_quality"],
+            outputs["pred_rects"],
+            batch["gt_all_grasps"],
+            batch["gt_all_grasps_valid"],
+        )
+        total = total + float(w["quality_weight"]) * extra["quality"]
     result = {
         "grasp": grasp["loss"],
         "grasp_classification": grasp["classification"],

@@ -135,6 +135,10 @@ def load_recipe(path: str | Path | None, overrides: list[str] | None = None) -> 
     check_recipe_keys(recipe, DEFAULT_RECIPE)
     check_name_contrast_settings(recipe["loss"])
     check_match_rule(recipe["loss"]["match"])
+    if float(recipe["loss"]["quality_weight"]) > 0 and not recipe["model"]["config"].get(
+        "grasp_quality"
+    ):
+        raise ValueError("loss.quality_weight > 0 needs model.config.grasp_quality = true")
     return recipe
 
 

@@ -32,20 +32,25 @@ def session(path: Path) -> ort.InferenceSession:
 
 
 # The first proposal decode, and the second with the stride-4 maps narrowed as the shipped
-# recipe has them (at full width the graph is the same less one 1x1 convolution), and with
-# object tokens (the instance-mask pooling).
+# recipe has them (at full width the graph is the same less one 1x1 convolution), with object
+# tokens (the instance-mask pooling) and with the grasp-quality head.
 @pytest.mark.parametrize(
-    ("proposal_version", "stride4_channels", "object_tokens"),
-    [(1, None, False), (2, 8, False), (2, 8, True)],
+    ("proposal_version", "stride4_channels", "object_tokens", "grasp_quality"),
+    [(1, None, False, False), (2, 8, False, False), (2, 8, True, False), (2, 8, False, True)],
 )
 def test_encode_image_and_decode_match_onnxruntime(
-    tmp_path: Path, proposal_version: int, stride4_channels: int | None, object_tokens: bool
+    tmp_path: Path,
+    proposal_version: int,
+    stride4_channels: int | None,
+    object_tokens: bool,
+    grasp_quality: bool,
 ) -> None:
     torch.manual_seed(0)
     config = MaskGraspConfig(
         proposal_version=proposal_version,
         stride4_channels=stride4_channels,
         object_tokens=object_tokens,
+        grasp_quality=grasp_quality,
         input_size=96,
         num_proposals=24,
         proposal_channels=16,

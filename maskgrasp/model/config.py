@@ -64,6 +64,13 @@ class MaskGraspConfig:
     # Object tokens (maskgrasp/model/object_tokens.py): each proposal also reads its whole
     # object, pooled over the soft instance mask the segmentation head predicts around it.
     object_tokens: bool = False
+    # Grasp quality (maskgrasp/model/grasp_quality.py): a prompt-free logit per proposal, "is
+    # this rectangle a good grasp of whatever it lies on", added to the score as log σ(q) and
+    # taught by every object's grasps (loss.quality_weight), not only the target's.
+    grasp_quality: bool = False
+    # Whether the quality head reads F^vis detached (a probe: its loss does not reshape the
+    # tokens the scorer shares) or trains F^vis with it.
+    grasp_quality_detached: bool = False
     # Ablation switch: without segmentation features (F^seg, z^seg and L_cor disappear).
     use_segmentation: bool = True
     # Experimental settings a recipe names explicitly ([model.config.extra]); any other key

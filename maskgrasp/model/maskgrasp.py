@@ -25,6 +25,7 @@ from maskgrasp.geometry import FRAME
 from maskgrasp.model.attention import MaskGuidedAttention
 from maskgrasp.model.backbone import TAP_CHANNELS, Backbone
 from maskgrasp.model.config import MaskGraspConfig
+from maskgrasp.model.grasp_quality import GraspQuality
 from maskgrasp.model.object_tokens import ObjectTokens
 from maskgrasp.model.proposal_head import GRASPABILITY, ProposalHead, cell_centres
 from maskgrasp.model.roi import sample_rectangles
@@ -86,6 +87,7 @@ class MaskGrasp(nn.Module):
         self.scoring_head = ScoringHead(
             d, config.num_heads, config.use_segmentation, config.context_layers, config.dropout
         )
+        self.grasp_quality = GraspQuality(d) if config.grasp_quality else None
         self.stage: Stage = "grasp"
         self.set_stage("grasp")
 
@@ -235,6 +237,13 @@ class MaskGrasp(nn.Module):
             image_features.get("segmentation_tokens"),
         )
         scores, presence = self.scoring_head(z_text, text_padding, z_vis, z_seg)
+        quality = None
+        if self.grasp_quality is not None:
+            tokens = image_features["vision_tokens"]
+            if self.config.grasp_quality_detached:
+                tokens = tokens.detach()
+            quality = self.grasp_quality(tokens)  # [B,M]
+            scores = scores + nn.functional.logsigmoid(quality)
         rects = image_features["proposal_rects"]
         outputs = {
             "pred_rects": rects,
@@ -242,6 +251,8 @@ class MaskGrasp(nn.Module):
             "pred_presence": presence,
             "z_vis": z_vis,
         }
+        if quality is not None:
+            outputs["pred_quality"] = quality
         if not self.training:  # only for visualisation; ~3% of a training step otherwise
             grid = image_features["proposal_map"].shape[-2:]
             outputs["pred_attention"] = self.attention_map(rects, scores, grid[0], grid[1])
