@@ -5,7 +5,7 @@ from a few positives a prompt, and on the benchmark the right object's best gras
 ranked just below a failing one beside it. This head reads each proposal's vision token F^vis
 (no text) and is taught by every object's grasps (maskgrasp.losses.quality_loss); the final
 score is the scorer's logit + log σ(q), i.e. p(target grasp) ∝ p(the object is meant) ·
-p(the rectangle is a good grasp). Both live in the decoder graph, so the exported interface
+p(the rectangle is a good grasp). The head lives in the decoder graph, so the exported interface
 is unchanged (config.grasp_quality).
 
     python -m pytest tests/test_grasp_quality.py
