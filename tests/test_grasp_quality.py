@@ -12,9 +12,9 @@ import torch
 import torch.nn.functional as F
 
 from maskgrasp.losses import maskgrasp_losses, quality_loss
-from maskgrasp.model.config import MaskGraspConfig
 from maskgrasp.model.maskgrasp import MaskGrasp
 from maskgrasp.recipe import load_recipe
+from tests.test_model_forward import small_config
 
 # Two objects' grasps (x, y, w, h, angle); the prompt's target is the first one only.
 TARGET_GRASP = [20.0, 20.0, 10.0, 4.0, 0.0]
@@ -41,16 +41,8 @@ def test_quality_labels_are_every_objects_grasps_not_only_the_targets() -> None:
 
 def small_model(grasp_quality: bool, detached: bool = False) -> MaskGrasp:
     torch.manual_seed(0)
-    config = MaskGraspConfig(
-        input_size=64,
-        num_proposals=12,
-        proposal_channels=16,
-        segmentation_channels=16,
-        model_dim=32,
-        text_dim=24,
-        pretrained_backbone=False,
-        grasp_quality=grasp_quality,
-        grasp_quality_detached=detached,
+    config = small_config(
+        num_proposals=12, grasp_quality=grasp_quality, grasp_quality_detached=detached
     )
     return MaskGrasp(config)
 
